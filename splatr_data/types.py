@@ -207,9 +207,14 @@ class EpisodeSpec:
     width: int = 224
     height: int = 224
     vfov_deg: float = 90.0
+    #: world-specific data needed to reset the episode (plain JSON values), e.g. RoomR's poses
+    #: and openness for the ``ai2thor`` world; None where the world derives it from the id.
+    world_params: dict[str, Any] | None = field(default=None, hash=False)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
+        if d.get("world_params") is None:
+            d.pop("world_params", None)
         return d
 
     @classmethod
