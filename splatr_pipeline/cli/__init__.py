@@ -82,7 +82,7 @@ def cli(verbose: int) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: expected errors print one line and exit 2 (no traceback)."""
     try:
-        cli.main(args=argv, prog_name="splatr", standalone_mode=False)
+        rv = cli.main(args=argv, prog_name="splatr", standalone_mode=False)
     except SplatrError as exc:
         click.echo(f"error: {exc}", err=True)
         return exc.exit_code
@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         click.echo("interrupted", err=True)
         return 130
-    return 0
+    return rv if isinstance(rv, int) else 0
 
 
 if __name__ == "__main__":

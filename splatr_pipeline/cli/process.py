@@ -1,0 +1,106 @@
+"""``splatr process DATASET``: run the cached offline stages over a dataset's episodes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+
+def _parse_set(values: tuple[str, ...]) -> dict[str, dict[str, object]]:
+    """``--set splat.steps=500`` -> {"splat": {"steps": 500}} (values parsed as JSON if they can be)."""
+    from splatr_data.errors import ConfigError
+
+    out: dict[str, dict[str, object]] = {}
+    for item in values:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise ConfigError(f"--set {item!r}: expected STAGE.FIELD=VALUE")
+        lhs, raw = item.split("=", 1)
+        stage, name = lhs.split(".", 1)
+        try:
+            value: object = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        out.setdefault(stage, {})[name] = value
+    return out
+
+
+@click.command()
+@click.argument("dataset_path", metavar="DATASET", type=click.Path(path_type=Path))
+@click.option(
+    "--stages",
+    default=None,
+    help="Comma-separated stages (default: all). Upstream stages are added.",
+)
+@click.option(
+    "--episodes", default=None, help="Comma-separated episode ids (default: all in the dataset)."
+)
+@click.option(
+    "--device", default="auto", show_default=True, type=click.Choice(["auto", "cpu", "cuda"])
+)
+@click.option(
+    "--profile",
+    default="auto",
+    show_default=True,
+    help="Perception profile: auto, foundation, geometric.",
+)
+@click.option("--preset", default="auto", show_default=True, help="Splat preset: auto, demo, full.")
+@click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="STAGE.FIELD=VALUE",
+    help="Override a stage setting.",
+)
+@click.option("--force", is_flag=True, help="Recompute even where a cached output exists.")
+def process(
+    dataset_path: Path,
+    stages: str | None,
+    episodes: str | None,
+    device: str,
+    profile: str,
+    preset: str,
+    settings: tuple[str, ...],
+    force: bool,
+) -> None:
+    """Run point cloud -> splat -> goal renders -> perception -> matches on DATASET (cached)."""
+    from rich.console import Console
+    from tqdm.auto import tqdm
+
+    from splatr_data.dataset import Dataset
+    from splatr_pipeline.stages import ProcessOptions, get_stage, run_stages
+
+    ds = Dataset.open(dataset_path)
+    stage_list = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
+    for s in stage_list or []:
+        get_stage(s)  # unknown names fail before any work
+    ids = [e.strip() for e in episodes.split(",")] if episodes else ds.episode_ids()
+    for eid in ids:
+        ds.require_episode(eid)
+    options = ProcessOptions(
+        stages=stage_list,
+        device=device,
+        overrides=_parse_set(settings),
+        profile=profile,
+        preset=preset,
+        force=force,
+    )
+    ds.add_provenance(
+        "splatr process",
+        {
+            "options": {
+                "stages": stage_list,
+                "device": device,
+                "profile": profile,
+                "preset": preset,
+                "overrides": options.overrides,
+                "episodes": ids,
+            }
+        },
+    )
+    console = Console(stderr=True)
+    for eid in tqdm(ids, desc="episodes", unit="ep", dynamic_ncols=True):
+        for run in run_stages(ds, eid, options):
+            state = "cached" if run.cached else f"{run.seconds:.1f} s"
+            console.print(f"{eid} {run.stage:<10} {run.key} {state}")
