@@ -503,7 +503,7 @@ def read_recording_meta(path: Path, *, allow_incomplete: bool = False) -> dict[s
     return meta
 
 
-def _open_arrays(path: Path, meta: dict[str, Any], n: int) -> dict[str, Any]:
+def _open_arrays(path: Path, meta: dict[str, Any], n: int, mode: str = "r") -> dict[str, Any]:
     import zarr
 
     zpath = path / ZARR_DIR
@@ -512,7 +512,7 @@ def _open_arrays(path: Path, meta: dict[str, Any], n: int) -> dict[str, Any]:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # numcodecs.zarr3 codecs are not in the v3 spec
-            root = zarr.open_group(zpath, mode="r", zarr_format=3)
+            root = zarr.open_group(zpath, mode=mode, zarr_format=3)
             arrays = {n: root[n] for n in ("rgb", "depth_mm", "T_world_cam", "step", "t_ns")}
             if "seg" in root:
                 arrays["seg"] = root["seg"]
@@ -667,7 +667,7 @@ def recover_recording(path: str | Path) -> int:
     if meta.get("complete"):
         return int(meta["num_frames"])
     n = int(meta.get("flushed_frames", 0))
-    arrays = _open_arrays(path, meta, n)
+    arrays = _open_arrays(path, meta, n, mode="r+")
     old = path / MCAP_FILE
     tmp = path / f".{MCAP_FILE}.recover.tmp"
     # Copy schemas, channels and messages of durable frames into a fresh, finished MCAP.
