@@ -309,7 +309,7 @@ def build_table(
             r,
             ep.read_ground_truth("goal"),
             ep.read_ground_truth("start"),
-            _stage_rows(ep, "nodes", "nodes.parquet"),
+            _stage_rows(ep, "refine", "nodes.parquet") or _stage_rows(ep, "nodes", "nodes.parquet"),
             _stage_rows(ep, "match", "matches.parquet"),
         )
     if not results:
