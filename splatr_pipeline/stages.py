@@ -86,6 +86,47 @@ STAGES: list[StageSpec] = [
         "splatr_pipeline.splat.stages:run_render",
         "render goal RGB, depth and alpha at every unshuffle pose",
     ),
+    # perception (splatr_pipeline/perception): profile "foundation" or "geometric"
+    StageSpec(
+        "features",
+        "1",
+        ("recording:unshuffle", "render"),
+        "splatr_pipeline.perception.config:FeaturesConfig",
+        "splatr_pipeline.perception.stages:run_features",
+        "compare each unshuffle frame with its goal render (DINOv2 patches or depth/colour)",
+    ),
+    StageSpec(
+        "detect",
+        "1",
+        ("recording:unshuffle", "render", "features"),
+        "splatr_pipeline.perception.config:DetectConfig",
+        "splatr_pipeline.perception.stages:run_detect",
+        "changed regions per frame with a side (current/goal) and a descriptor",
+    ),
+    StageSpec(
+        "nodes",
+        "1",
+        ("recording:unshuffle", "render", "features", "detect"),
+        "splatr_pipeline.perception.config:NodesConfig",
+        "splatr_pipeline.perception.stages:run_nodes",
+        "merge regions across frames into object nodes with world point clouds",
+    ),
+    StageSpec(
+        "refine",
+        "1",
+        ("recording:unshuffle", "render", "nodes"),
+        "splatr_pipeline.perception.config:RefineConfig",
+        "splatr_pipeline.perception.stages:run_refine",
+        "refine node masks on their best view (SAM or GrabCut); prune duplicates",
+    ),
+    StageSpec(
+        "match",
+        "1",
+        ("refine",),
+        "splatr_pipeline.perception.config:MatchConfig",
+        "splatr_pipeline.perception.stages:run_match",
+        "match current and goal nodes (Hungarian); moves and openness changes",
+    ),
 ]
 
 

@@ -1,0 +1,227 @@
+"""Change detection as pure array functions: per-patch similarity maps or per-pixel depth and
+colour residuals in, regions (connected components with a side) out.
+
+Images are [H, W] or [H, W, 3] in pixel units of the recorded frame; depth in metres along the
+optical axis (0 = invalid). ``residual_m = observed - rendered``: negative where the observed
+surface is nearer than the goal (something is there now: side "current"), positive where it is
+farther (something was there in the goal: side "goal").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+SIDES = ("current", "goal")
+FOUR_CONNECTED = ndimage.generate_binary_structure(2, 1)
+
+
+@dataclass
+class Region:
+    """One changed region of one frame. ``bbox_px`` is (x0, y0, x1, y1), x1/y1 exclusive."""
+
+    frame: int
+    side: str
+    mask: np.ndarray  # bool [H, W]
+    bbox_px: tuple[int, int, int, int]
+    score: float  # strength of the change in [0, 1]
+    area_px: int
+    median_residual_m: float
+
+
+def rgb_to_lab(rgb: np.ndarray) -> np.ndarray:
+    """uint8 sRGB [H, W, 3] → CIELAB float32 (L in [0, 100]), D65."""
+    import cv2
+
+    return cv2.cvtColor(rgb.astype(np.float32) / 255.0, cv2.COLOR_RGB2Lab)
+
+
+def geometric_change_maps(
+    obs_rgb: np.ndarray,
+    obs_depth_m: np.ndarray,
+    goal_rgb: np.ndarray,
+    goal_depth_m: np.ndarray,
+    goal_alpha: np.ndarray,
+    *,
+    min_alpha: float = 0.6,
+    blur_sigma_px: float = 0.8,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-pixel ``(residual_m, delta_e, valid)`` of an observed frame against its goal render.
+
+    ``valid`` is where both depths are positive and the splat covers the pixel
+    (alpha >= ``min_alpha``); residual and ΔE are 0 elsewhere. Both images are blurred by
+    ``blur_sigma_px`` before the colour difference so sub-pixel misalignment counts less.
+    """
+    valid = (obs_depth_m > 0) & (goal_depth_m > 0) & (goal_alpha >= min_alpha)
+    valid &= np.isfinite(obs_depth_m) & np.isfinite(goal_depth_m)
+    residual = np.where(valid, obs_depth_m - goal_depth_m, 0.0).astype(np.float32)
+    a, b = obs_rgb, goal_rgb
+    if blur_sigma_px > 0:
+        a = ndimage.gaussian_filter(a.astype(np.float32), (blur_sigma_px, blur_sigma_px, 0))
+        b = ndimage.gaussian_filter(b.astype(np.float32), (blur_sigma_px, blur_sigma_px, 0))
+    lab_a = rgb_to_lab(np.clip(a, 0, 255))
+    lab_b = rgb_to_lab(np.clip(b, 0, 255))
+    delta_e = np.where(valid, np.linalg.norm(lab_a - lab_b, axis=-1), 0.0).astype(np.float32)
+    return residual, delta_e, valid
+
+
+def geometric_changed_masks(
+    residual_m: np.ndarray,
+    delta_e: np.ndarray,
+    valid: np.ndarray,
+    goal_depth_m: np.ndarray,
+    *,
+    depth_abs_m: float,
+    depth_rel: float,
+    delta_e_threshold: float,
+    edge_m: float,
+    open_px: int,
+) -> dict[str, np.ndarray]:
+    """Boolean change masks per side from the geometric maps.
+
+    A pixel changed when |residual| > abs + rel·depth, or when |residual| exceeds half of that and
+    the colour differs by more than ``delta_e_threshold``. Pixels on steep rendered-depth edges
+    (3x3 range > ``edge_m``) are ignored: there a pixel of misalignment already looks like a
+    change. A binary opening of radius ``open_px`` removes thin bands.
+    """
+    thr = depth_abs_m + depth_rel * goal_depth_m
+    strong = np.abs(residual_m) > thr
+    weak = (np.abs(residual_m) > 0.5 * thr) & (delta_e > delta_e_threshold)
+    changed = valid & (strong | weak)
+    if edge_m > 0:
+        rng = ndimage.maximum_filter(goal_depth_m, 3) - ndimage.minimum_filter(goal_depth_m, 3)
+        changed &= rng <= edge_m
+    out = {"current": changed & (residual_m < 0), "goal": changed & (residual_m > 0)}
+    if open_px > 0:
+        st = ndimage.iterate_structure(FOUR_CONNECTED, open_px)
+        out = {k: ndimage.binary_opening(v, structure=st) for k, v in out.items()}
+    return out
+
+
+def patch_cosine_similarity(tokens_a: np.ndarray, tokens_b: np.ndarray) -> np.ndarray:
+    """Cosine similarity per patch of two token grids [..., gh, gw, D] → [..., gh, gw]."""
+    a = tokens_a.astype(np.float32)
+    b = tokens_b.astype(np.float32)
+    num = (a * b).sum(-1)
+    den = np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1)
+    return (num / np.maximum(den, 1e-8)).astype(np.float32)
+
+
+def upsample_patch_mask(mask: np.ndarray, height: int, width: int) -> np.ndarray:
+    """Nearest-neighbour upsampling of a patch grid mask [gh, gw] to pixels [H, W]."""
+    gh, gw = mask.shape
+    ys = np.minimum((np.arange(height) * gh) // height, gh - 1)
+    xs = np.minimum((np.arange(width) * gw) // width, gw - 1)
+    return mask[ys[:, None], xs[None, :]]
+
+
+def components(mask: np.ndarray) -> list[np.ndarray]:
+    """4-connected components of a boolean mask, as boolean masks of the same shape."""
+    labels, n = ndimage.label(mask, structure=FOUR_CONNECTED)
+    return [labels == i for i in range(1, n + 1)]
+
+
+def bbox_of(mask: np.ndarray) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) of a non-empty boolean mask, x1/y1 exclusive."""
+    ys, xs = np.nonzero(mask)
+    return int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1
+
+
+def side_from_depth(
+    mask: np.ndarray, obs_depth_m: np.ndarray, goal_depth_m: np.ndarray, min_abs_m: float
+) -> tuple[str | None, float]:
+    """Side of a region from the median of observed − rendered depth over its valid pixels.
+
+    Returns (None, median) when the median is within ``min_abs_m`` of 0 or no pixel is valid.
+    """
+    sel = mask & (obs_depth_m > 0) & (goal_depth_m > 0)
+    if not sel.any():
+        return None, 0.0
+    med = float(np.median(obs_depth_m[sel] - goal_depth_m[sel]))
+    if abs(med) < min_abs_m:
+        return None, med
+    return ("current" if med < 0 else "goal"), med
+
+
+def regions_from_patch_similarity(
+    frame: int,
+    similarity: np.ndarray,
+    obs_depth_m: np.ndarray,
+    goal_depth_m: np.ndarray,
+    *,
+    threshold: float,
+    min_bbox_side_px: int,
+    min_side_depth_m: float,
+) -> list[Region]:
+    """Foundation-profile regions: patches with cosine < ``threshold``, 4-connected, in pixels.
+
+    The score of a region is 1 − its mean similarity, clipped to [0, 1].
+    """
+    h, w = obs_depth_m.shape
+    out = []
+    for comp in components(similarity < threshold):
+        pix = upsample_patch_mask(comp, h, w)
+        x0, y0, x1, y1 = bbox_of(pix)
+        if min(x1 - x0, y1 - y0) <= min_bbox_side_px:
+            continue
+        side, med = side_from_depth(pix, obs_depth_m, goal_depth_m, min_side_depth_m)
+        if side is None:
+            continue
+        score = float(np.clip(1.0 - similarity[comp].mean(), 0.0, 1.0))
+        out.append(Region(frame, side, pix, (x0, y0, x1, y1), score, int(pix.sum()), med))
+    return out
+
+
+def regions_from_geometric(
+    frame: int,
+    residual_m: np.ndarray,
+    delta_e: np.ndarray,
+    valid: np.ndarray,
+    goal_depth_m: np.ndarray,
+    *,
+    depth_abs_m: float,
+    depth_rel: float,
+    delta_e_threshold: float,
+    edge_m: float,
+    open_px: int,
+    min_area_px: int,
+    min_bbox_side_px: int,
+    max_area_frac: float,
+) -> list[Region]:
+    """Geometric-profile regions: signed depth/colour change masks split by side, 4-connected.
+
+    The score is the median |residual| over the region relative to the threshold there,
+    squashed to [0, 1] (0.5 at the threshold).
+    """
+    masks = geometric_changed_masks(
+        residual_m,
+        delta_e,
+        valid,
+        goal_depth_m,
+        depth_abs_m=depth_abs_m,
+        depth_rel=depth_rel,
+        delta_e_threshold=delta_e_threshold,
+        edge_m=edge_m,
+        open_px=open_px,
+    )
+    h, w = residual_m.shape
+    max_area = max_area_frac * h * w
+    out = []
+    for side in SIDES:
+        for comp in components(masks[side]):
+            area = int(comp.sum())
+            if area < min_area_px or area > max_area:
+                continue
+            x0, y0, x1, y1 = bbox_of(comp)
+            if min(x1 - x0, y1 - y0) <= min_bbox_side_px:
+                continue
+            res = residual_m[comp]
+            thr = depth_abs_m + depth_rel * float(np.median(goal_depth_m[comp]))
+            ratio = float(np.median(np.abs(res))) / max(thr, 1e-6)
+            score = float(ratio / (1.0 + ratio))
+            out.append(
+                Region(frame, side, comp, (x0, y0, x1, y1), score, area, float(np.median(res)))
+            )
+    return out

@@ -1,0 +1,212 @@
+"""Config dataclasses of the perception stages (``features``, ``detect``, ``nodes``, ``refine``,
+``match``). Frozen, with defaults; ``dataclasses.asdict`` gives what the stage cache hashes and what
+is saved beside every output.
+
+Defaults follow SplatR's code (DESIGN.md) for the ``foundation`` profile. Fields prefixed ``geo_``
+belong to the weight-free ``geometric`` profile and are ignored by the other one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+# Labels that mark a region as background (SplatR drops a region whose best CLIP label is one).
+BACKGROUND_LABELS: tuple[str, ...] = ("wall", "plain surface", "mirror", "window")
+
+# Object names used as CLIP labels when a task gives none: RoomR's object types plus the
+# household objects of the embedded world. Names only; no ground truth of any episode.
+DEFAULT_OBJECT_LABELS: tuple[str, ...] = (
+    "alarm clock",
+    "apple",
+    "basket",
+    "book",
+    "bottle",
+    "bowl",
+    "box",
+    "bread",
+    "cabinet",
+    "candle",
+    "cellphone",
+    "cloth",
+    "coffee machine",
+    "cup",
+    "drawer",
+    "dish sponge",
+    "egg",
+    "fork",
+    "fridge",
+    "kettle",
+    "key chain",
+    "knife",
+    "ladle",
+    "laptop",
+    "lettuce",
+    "microwave",
+    "mug",
+    "newspaper",
+    "pan",
+    "pen",
+    "pencil",
+    "pepper shaker",
+    "pillow",
+    "plant",
+    "plate",
+    "pot",
+    "potato",
+    "remote control",
+    "salt shaker",
+    "soap bottle",
+    "spatula",
+    "spoon",
+    "spray bottle",
+    "statue",
+    "teddy bear",
+    "tissue box",
+    "tomato",
+    "towel",
+    "vase",
+    "watch",
+    "wine bottle",
+    "milk carton",
+    "cereal box",
+    "can",
+    "butter",
+    "cheese",
+    "ketchup",
+    "moka pot",
+    "chocolate pudding",
+    "orange juice",
+    "tomato sauce",
+    "alphabet soup",
+    "mustard",
+)
+
+
+class _ProfileOptions:
+    """``for_options`` for the stage runner: ``auto`` is resolved when the config is built
+    (foundation where its weights are found, else geometric), so the saved config and the cache
+    key name the profile actually used."""
+
+    @classmethod
+    def for_options(cls, *, profile: str = "auto", preset: str = "auto", device: str = "cpu"):
+        from splatr_pipeline.perception.profiles import resolve_profile
+
+        return cls(profile=resolve_profile(profile))
+
+
+@dataclass(frozen=True)
+class FeaturesConfig(_ProfileOptions):
+    """Dense comparison of each unshuffle frame with its goal render.
+
+    foundation: DINOv2 patch tokens of both images (resized to ``short_side`` px on the short
+    side, multiple of 14), per-patch cosine similarity. geometric: per-pixel signed depth
+    residual (observed - rendered, m) and CIELAB colour difference (ΔE76), where the splat covers
+    the pixel (alpha >= ``geo_min_alpha``).
+    """
+
+    profile: str = "auto"  # "auto" | "foundation" | "geometric"
+    frame_stride: int = 1
+    dino_model: str = "facebook/dinov2-base"  # or "facebook/dinov2-small", or a local path
+    dino_path: str | None = None  # local folder (HF layout) or torch.hub .pth checkpoint
+    short_side: int = 448
+    batch_size: int = 8
+    save_tokens: bool = False  # tokens are ~1.5 MB per frame and side at ViT-B/448 in fp16
+    allow_random_weights: bool = False  # tests and timing only
+    geo_min_alpha: float = 0.6
+    geo_blur_sigma_px: float = 0.8
+
+
+@dataclass(frozen=True)
+class DetectConfig(_ProfileOptions):
+    """Changed regions per frame, each with a side ("current" | "goal") and a descriptor.
+
+    Side: observed depth nearer than rendered → the object is there now ("current"); farther →
+    it is there in the goal ("goal").
+    """
+
+    profile: str = "auto"
+    similarity_threshold: float = 0.35  # foundation: patch changed when cosine < this
+    min_bbox_side_px: int = 6  # regions whose bbox side is <= this are dropped
+    min_side_depth_m: float = 0.01  # |median residual| below this → side undecided, dropped
+    clip_model: str = "ViT-B-16"
+    clip_pretrained: str = "laion2b_s34b_b88k"
+    clip_path: str | None = None
+    clip_filter: bool = True
+    object_labels: tuple[str, ...] = DEFAULT_OBJECT_LABELS
+    background_labels: tuple[str, ...] = BACKGROUND_LABELS
+    allow_random_weights: bool = False
+    batch_size: int = 32
+    # geometric profile
+    geo_depth_abs_m: float = 0.04  # residual threshold = abs + rel * rendered depth
+    geo_depth_rel: float = 0.03
+    geo_delta_e: float = 18.0  # CIELAB ΔE76 that, with half the depth threshold, marks a change
+    geo_edge_m: float = 0.08  # ignore pixels on rendered-depth edges steeper than this (3x3)
+    geo_open_px: int = 1  # binary opening radius (removes thin misalignment bands)
+    geo_min_area_px: int = 20
+    geo_max_area_frac: float = 0.35  # larger regions are render failures, not objects
+    geo_hist_bins: tuple[int, int, int] = (8, 4, 4)  # HSV colour histogram bins
+
+
+@dataclass(frozen=True)
+class NodesConfig(_ProfileOptions):
+    """Regions merged across frames into object nodes, per side.
+
+    A region joins the best same-side node when δ·visual + (1−δ)·spatial > τ, visual = cosine of
+    descriptors, spatial = share of the region's points with a node point within
+    ``nn_radius_m``. Points come from observed depth (current side) or rendered depth (goal side).
+    """
+
+    profile: str = "auto"
+    delta: float = 1.0  # SplatR: δ = 1 (visual only)
+    tau: float = 0.85
+    nn_radius_m: float = 0.025
+    voxel_m: float = 0.01
+    max_points: int = 4096
+    min_views: int = 1  # nodes seen in fewer frames are dropped
+    max_depth_m: float = 6.0
+    geo_delta: float = 0.2
+    geo_tau: float = 0.45
+    geo_nn_radius_m: float = 0.04
+    geo_min_views: int = 2
+
+
+@dataclass(frozen=True)
+class RefineConfig(_ProfileOptions):
+    """Mask of each node on its best view (SAM box prompt, or GrabCut), then duplicate pruning."""
+
+    profile: str = "auto"
+    sam_variant: str = "vit_h"  # "vit_h" | "vit_l" | "vit_b"
+    sam_path: str | None = None
+    box_margin_px: int = 2
+    duplicate_cosine: float = 0.8
+    allow_random_weights: bool = False
+    geo_grabcut_iters: int = 3
+    geo_duplicate_overlap: float = 0.5  # same-side nodes whose clouds overlap more are merged
+
+
+@dataclass(frozen=True)
+class MatchConfig(_ProfileOptions):
+    """Current ↔ goal node matching, category-agnostic.
+
+    Similarity: descriptor cosine (foundation); colour + shape (geometric). ``kind`` is "open"
+    when the pair sits in place (centroids closer than ``open_max_displacement_m``, or clouds
+    overlapping more than ``open_min_overlap``), else "move".
+    """
+
+    profile: str = "auto"
+    method: str = "hungarian"  # "hungarian" | "greedy"
+    min_similarity: float = 0.6
+    open_max_displacement_m: float = 0.12
+    open_min_overlap: float = 0.3
+    overlap_radius_m: float = 0.03
+    geo_colour_weight: float = 0.6
+    geo_min_similarity: float = 0.45
+
+
+CONFIGS = {
+    "features": FeaturesConfig,
+    "detect": DetectConfig,
+    "nodes": NodesConfig,
+    "refine": RefineConfig,
+    "match": MatchConfig,
+}

@@ -1,0 +1,701 @@
+"""The perception stages as ``run(ctx)`` functions for the stage runner.
+
+``ctx`` provides ``.episode`` (``open_recording``), ``.config`` (this stage's config dataclass),
+``.device``, ``.out_dir`` (write outputs here) and ``.input_dir(stage)``. Inputs: the unshuffle
+recording (no ground truth) and the ``render`` stage's goal views. Outputs per stage folder:
+
+- features: ``frames.parquet`` (FRAMES), ``perception.json``, and ``similarity.npz`` (foundation:
+  ``similarity`` float32 [T, gh, gw], optional ``tokens.npz``) or ``maps.npz`` (geometric:
+  ``residual_m`` float16 [T, H, W], ``delta_e`` float16, ``valid`` bool); ``frames`` int32 [T].
+- detect: ``regions.parquet`` (regions_spec(dim)), ``perception.json``.
+- nodes: ``nodes.parquet`` (nodes_spec(dim)) before mask refinement.
+- refine: ``nodes.parquet`` with refined masks, central pixels, duplicates marked.
+- match: ``matches.parquet`` (MATCHES).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from splatr_pipeline.perception import change, descriptors, geometry, masks, matching
+from splatr_pipeline.perception.goal_views import open_goal_views
+from splatr_pipeline.perception.profiles import (
+    inherit_profile,
+    read_meta,
+    resolve_profile,
+    write_meta,
+)
+from splatr_pipeline.perception.tables import FRAMES, MATCHES, nodes_spec, regions_spec
+
+log = logging.getLogger(__name__)
+
+
+def _hash(cfg: Any) -> str:
+    from splatr_data.cache import config_hash
+
+    return config_hash(asdict(cfg))
+
+
+def _frames(n_obs: int, n_goal: int, stride: int) -> np.ndarray:
+    return np.arange(0, min(n_obs, n_goal), max(1, stride), dtype=np.int32)
+
+
+def _goal_depth(goal: Any, i: int, min_alpha: float) -> np.ndarray:
+    """Rendered depth with pixels the splat barely covers set to 0 (invalid)."""
+    d = np.asarray(goal.depth_m(i), dtype=np.float32)
+    return np.where(np.asarray(goal.alpha(i)) >= min_alpha, d, 0.0).astype(np.float32)
+
+
+# --- features ---------------------------------------------------------------------------------
+
+
+def run_features(ctx: Any) -> None:
+    cfg = ctx.config
+    t0 = time.perf_counter()
+    rec = ctx.episode.open_recording("unshuffle")
+    goal = open_goal_views(ctx.input_dir("render"))
+    frames = _frames(len(rec), len(goal), cfg.frame_stride)
+    profile = resolve_profile(cfg.profile, dino_model=cfg.dino_model, dino_path=cfg.dino_path)
+    out = Path(ctx.out_dir)
+    rows = []
+    models: dict[str, Any] = {}
+    if profile == "foundation":
+        from splatr_pipeline.perception.models import dinov2_patch_tokens, load_dinov2
+
+        net, info = load_dinov2(
+            cfg.dino_model, cfg.dino_path, device=ctx.device, allow_random=cfg.allow_random_weights
+        )
+        models["dinov2"] = info.to_dict()
+        sims, tok_obs, tok_goal = [], [], []
+        for s in range(0, len(frames), cfg.batch_size):
+            idx = frames[s : s + cfg.batch_size]
+            a = dinov2_patch_tokens(net, np.stack([rec.rgb(int(i)) for i in idx]), cfg.short_side)
+            b = dinov2_patch_tokens(net, np.stack([goal.rgb(int(i)) for i in idx]), cfg.short_side)
+            a_np, b_np = a.cpu().numpy(), b.cpu().numpy()
+            sims.append(change.patch_cosine_similarity(a_np, b_np))
+            if cfg.save_tokens:
+                tok_obs.append(a_np.astype(np.float16))
+                tok_goal.append(b_np.astype(np.float16))
+        sim = np.concatenate(sims) if sims else np.zeros((0, 1, 1), np.float32)
+        np.savez_compressed(out / "similarity.npz", similarity=sim, frames=frames)
+        if cfg.save_tokens:
+            np.savez_compressed(
+                out / "tokens.npz", observed=np.concatenate(tok_obs), goal=np.concatenate(tok_goal)
+            )
+        for k, f in enumerate(frames):
+            valid = (rec.depth_m(int(f)) > 0) & (
+                np.asarray(goal.alpha(int(f))) >= cfg.geo_min_alpha
+            )
+            rows.append(
+                {
+                    "frame": int(f),
+                    "profile": profile,
+                    "grid_h": sim.shape[1],
+                    "grid_w": sim.shape[2],
+                    "mean_similarity": float(sim[k].mean()),
+                    "changed_fraction": float((sim[k] < 0.35).mean()),
+                    "valid_fraction": float(valid.mean()),
+                }
+            )
+    else:
+        res_l, de_l, va_l = [], [], []
+        for f in frames:
+            i = int(f)
+            r, de, va = change.geometric_change_maps(
+                rec.rgb(i),
+                rec.depth_m(i),
+                goal.rgb(i),
+                np.asarray(goal.depth_m(i), np.float32),
+                np.asarray(goal.alpha(i), np.float32),
+                min_alpha=cfg.geo_min_alpha,
+                blur_sigma_px=cfg.geo_blur_sigma_px,
+            )
+            res_l.append(r.astype(np.float16))
+            de_l.append(de.astype(np.float16))
+            va_l.append(va)
+            rows.append(
+                {
+                    "frame": i,
+                    "profile": profile,
+                    "grid_h": r.shape[0],
+                    "grid_w": r.shape[1],
+                    "mean_similarity": float("nan"),
+                    "changed_fraction": float((np.abs(r) > 0.05).mean()),
+                    "valid_fraction": float(va.mean()),
+                }
+            )
+        h, w = rec.intrinsics.height, rec.intrinsics.width
+        np.savez_compressed(
+            out / "maps.npz",
+            residual_m=np.stack(res_l) if res_l else np.zeros((0, h, w), np.float16),
+            delta_e=np.stack(de_l) if de_l else np.zeros((0, h, w), np.float16),
+            valid=np.stack(va_l) if va_l else np.zeros((0, h, w), bool),
+            frames=frames,
+        )
+    from splatr_data.tables import write_table
+
+    extra = {
+        "profile": profile,
+        **{f"model.{k}": v["model_id"] + "@" + v["revision"] for k, v in models.items()},
+    }
+    write_table(out / "frames.parquet", FRAMES, rows, config_hash=_hash(cfg), extra_metadata=extra)
+    write_meta(
+        out,
+        "features",
+        profile,
+        asdict(cfg),
+        models=models,
+        frames=len(frames),
+        seconds=time.perf_counter() - t0,
+    )
+
+
+# --- detect -----------------------------------------------------------------------------------
+
+
+def _masked_crop(rgb: np.ndarray, mask: np.ndarray, bbox: tuple[int, int, int, int], margin: int):
+    from PIL import Image
+
+    h, w = mask.shape
+    x0, y0, x1, y1 = masks.expand_box(bbox, margin, w, h)
+    crop = rgb[y0:y1, x0:x1].copy()
+    crop[~mask[y0:y1, x0:x1]] = 127
+    return Image.fromarray(crop)
+
+
+def run_detect(ctx: Any) -> None:
+    cfg = ctx.config
+    t0 = time.perf_counter()
+    feat_dir = ctx.input_dir("features")
+    fmeta = read_meta(feat_dir)
+    profile = inherit_profile(cfg.profile, feat_dir)
+    min_alpha = fmeta["config"]["geo_min_alpha"]
+    rec = ctx.episode.open_recording("unshuffle")
+    goal = open_goal_views(ctx.input_dir("render"))
+    regions: list[change.Region] = []
+    if profile == "foundation":
+        with np.load(feat_dir / "similarity.npz") as z:
+            sim, frames = z["similarity"], z["frames"]
+        for k, f in enumerate(frames):
+            i = int(f)
+            regions += change.regions_from_patch_similarity(
+                i,
+                sim[k],
+                rec.depth_m(i),
+                _goal_depth(goal, i, min_alpha),
+                threshold=cfg.similarity_threshold,
+                min_bbox_side_px=cfg.min_bbox_side_px,
+                min_side_depth_m=cfg.min_side_depth_m,
+            )
+    else:
+        with np.load(feat_dir / "maps.npz") as z:
+            res, de, valid, frames = z["residual_m"], z["delta_e"], z["valid"], z["frames"]
+        for k, f in enumerate(frames):
+            i = int(f)
+            regions += change.regions_from_geometric(
+                i,
+                res[k].astype(np.float32),
+                de[k].astype(np.float32),
+                valid[k],
+                _goal_depth(goal, i, min_alpha),
+                depth_abs_m=cfg.geo_depth_abs_m,
+                depth_rel=cfg.geo_depth_rel,
+                delta_e_threshold=cfg.geo_delta_e,
+                edge_m=cfg.geo_edge_m,
+                open_px=cfg.geo_open_px,
+                min_area_px=cfg.geo_min_area_px,
+                min_bbox_side_px=cfg.min_bbox_side_px,
+                max_area_frac=cfg.geo_max_area_frac,
+            )
+
+    def side_rgb(r: change.Region) -> np.ndarray:
+        return rec.rgb(r.frame) if r.side == "current" else np.asarray(goal.rgb(r.frame))
+
+    models: dict[str, Any] = {}
+    labels = [""] * len(regions)
+    label_scores = [float("nan")] * len(regions)
+    kept = [True] * len(regions)
+    reasons = [""] * len(regions)
+    if profile == "foundation":
+        from splatr_pipeline.perception.models import load_clip
+
+        clip = load_clip(
+            cfg.clip_model,
+            cfg.clip_pretrained,
+            cfg.clip_path,
+            device=ctx.device,
+            allow_random=cfg.allow_random_weights,
+        )
+        models["clip"] = clip.info.to_dict()
+        names = list(cfg.object_labels) + list(cfg.background_labels)
+        text = clip.encode_texts([f"a photo of a {n}" for n in names])
+        descs = []
+        for s in range(0, len(regions), cfg.batch_size):
+            batch = regions[s : s + cfg.batch_size]
+            crops = [_masked_crop(side_rgb(r), r.mask, r.bbox_px, 2) for r in batch]
+            descs.append(clip.encode_images(crops))
+        desc = np.concatenate(descs) if descs else np.zeros((0, text.shape[1]), np.float32)
+        logits = desc @ text.T
+        for j in range(len(regions)):
+            best = int(np.argmax(logits[j]))
+            labels[j], label_scores[j] = names[best], float(logits[j, best])
+            if cfg.clip_filter and names[best] in cfg.background_labels:
+                kept[j], reasons[j] = False, f"background label {names[best]!r}"
+        dim = int(desc.shape[1])
+    else:
+        dim = int(np.prod(cfg.geo_hist_bins))
+        desc = np.zeros((len(regions), dim), np.float32)
+        for j, r in enumerate(regions):
+            desc[j] = descriptors.colour_histogram(side_rgb(r), r.mask, tuple(cfg.geo_hist_bins))
+    rows = [
+        {
+            "region_id": j,
+            "frame": r.frame,
+            "side": r.side,
+            "bbox_px": list(r.bbox_px),
+            "area_px": r.area_px,
+            "score": r.score,
+            "median_residual_m": r.median_residual_m,
+            "mask_png": masks.mask_to_png(r.mask),
+            "label": labels[j],
+            "label_score": label_scores[j],
+            "kept": kept[j],
+            "drop_reason": reasons[j],
+            "descriptor": desc[j].tolist(),
+        }
+        for j, r in enumerate(regions)
+    ]
+    from splatr_data.tables import write_table
+
+    write_table(
+        Path(ctx.out_dir) / "regions.parquet",
+        regions_spec(dim),
+        rows,
+        config_hash=_hash(cfg),
+        extra_metadata={"profile": profile, "descriptor_dim": dim},
+    )
+    write_meta(
+        ctx.out_dir,
+        "detect",
+        profile,
+        asdict(cfg),
+        models=models,
+        descriptor_dim=dim,
+        regions=len(regions),
+        kept=int(sum(kept)),
+        seconds=time.perf_counter() - t0,
+    )
+
+
+# --- nodes ------------------------------------------------------------------------------------
+
+
+class _Node:
+    """A node being built: running-mean descriptor, merged points, best view."""
+
+    def __init__(
+        self,
+        side: str,
+        region_id: int,
+        frame: int,
+        desc: np.ndarray,
+        pts: np.ndarray,
+        bbox: list[int],
+        mask_png: bytes,
+        view_score: float,
+    ):
+        self.side = side
+        self.desc = desc.astype(np.float64)
+        self.points = pts
+        self.count = 1
+        self.region_ids = [region_id]
+        self.frames = [frame]
+        self.best = (view_score, frame, bbox, mask_png)
+        self._tree = None
+
+    def tree(self):
+        from scipy.spatial import cKDTree
+
+        if self._tree is None:
+            self._tree = cKDTree(self.points) if len(self.points) else None
+        return self._tree
+
+    def merge(self, region_id, frame, desc, pts, bbox, mask_png, view_score, voxel_m, max_points):
+        self.desc = (self.desc * self.count + desc) / (self.count + 1)
+        self.count += 1
+        self.region_ids.append(region_id)
+        self.frames.append(frame)
+        self.points = geometry.cap_points(
+            geometry.voxel_downsample(np.concatenate([self.points, pts]), voxel_m), max_points
+        )
+        self._tree = None
+        if view_score > self.best[0]:
+            self.best = (view_score, frame, bbox, mask_png)
+
+
+def _view_score(bbox: list[int], area: int, width: int, height: int) -> float:
+    """Prefer large views not cut by the image border."""
+    x0, y0, x1, y1 = bbox
+    cut = x0 <= 0 or y0 <= 0 or x1 >= width or y1 >= height
+    return area * (0.3 if cut else 1.0)
+
+
+def run_nodes(ctx: Any) -> None:
+    from splatr_data.tables import read_table, write_table
+
+    cfg = ctx.config
+    t0 = time.perf_counter()
+    det_dir = ctx.input_dir("detect")
+    dmeta = read_meta(det_dir)
+    profile = inherit_profile(cfg.profile, det_dir)
+    dim = int(dmeta["descriptor_dim"])
+    fmeta = read_meta(ctx.input_dir("features"))
+    min_alpha = fmeta["config"]["geo_min_alpha"]
+    geo = profile == "geometric"
+    delta = cfg.geo_delta if geo else cfg.delta
+    tau = cfg.geo_tau if geo else cfg.tau
+    radius = cfg.geo_nn_radius_m if geo else cfg.nn_radius_m
+    min_views = cfg.geo_min_views if geo else cfg.min_views
+
+    regions = read_table(det_dir / "regions.parquet", regions_spec(dim)).to_pylist()
+    regions = [r for r in regions if r["kept"]]
+    rec = ctx.episode.open_recording("unshuffle")
+    goal = open_goal_views(ctx.input_dir("render"))
+    K, poses = rec.intrinsics, rec.poses()
+    W, H = K.width, K.height
+
+    built: list[_Node] = []
+    for r in regions:
+        f = r["frame"]
+        mask = masks.png_to_mask(r["mask_png"])
+        depth = rec.depth_m(f) if r["side"] == "current" else _goal_depth(goal, f, min_alpha)
+        pts = geometry.backproject(mask, depth, K, poses[f], cfg.max_depth_m)
+        pts = geometry.cap_points(geometry.voxel_downsample(pts, cfg.voxel_m), cfg.max_points)
+        if len(pts) < 3:
+            continue
+        d = np.asarray(r["descriptor"], np.float64)
+        vs = _view_score(r["bbox_px"], r["area_px"], W, H)
+        best, best_s = None, -np.inf
+        for n in built:
+            if n.side != r["side"]:
+                continue
+            vis = float(d @ n.desc / max(np.linalg.norm(d) * np.linalg.norm(n.desc), 1e-8))
+            spa = geometry.nn_ratio(pts, n.points, radius, n.tree()) if delta < 1 else 0.0
+            s = delta * vis + (1 - delta) * spa
+            if s > best_s:
+                best, best_s = n, s
+        if best is not None and best_s > tau:
+            best.merge(
+                r["region_id"],
+                f,
+                d,
+                pts,
+                r["bbox_px"],
+                r["mask_png"],
+                vs,
+                cfg.voxel_m,
+                cfg.max_points,
+            )
+        else:
+            built.append(
+                _Node(r["side"], r["region_id"], f, d, pts, r["bbox_px"], r["mask_png"], vs)
+            )
+
+    rows = []
+    for k, n in enumerate(built):
+        n_views = len(set(n.frames))
+        _, bf, bbox, mpng = n.best
+        kept = n_views >= min_views
+        rows.append(
+            {
+                "node_id": k,
+                "side": n.side,
+                "descriptor": n.desc.astype(np.float32).tolist(),
+                "merge_count": n.count,
+                "n_views": n_views,
+                "region_ids": n.region_ids,
+                "frames": n.frames,
+                "best_frame": bf,
+                "best_bbox_px": list(bbox),
+                "best_mask_png": mpng,
+                "refined_mask_png": mpng,
+                "pixel": list(masks.central_pixel(masks.png_to_mask(mpng))),
+                "centroid": np.median(n.points, axis=0).tolist(),
+                "shape": geometry.shape_stats(n.points).tolist(),
+                "points": n.points.tolist(),
+                "kept": kept,
+                "drop_reason": "" if kept else f"seen in {n_views} < {min_views} frames",
+                "duplicate_of": -1,
+            }
+        )
+    write_table(
+        Path(ctx.out_dir) / "nodes.parquet",
+        nodes_spec(dim),
+        rows,
+        config_hash=_hash(cfg),
+        extra_metadata={"profile": profile, "stage": "nodes"},
+    )
+    write_meta(
+        ctx.out_dir,
+        "nodes",
+        profile,
+        asdict(cfg),
+        descriptor_dim=dim,
+        nodes=len(rows),
+        kept=int(sum(r["kept"] for r in rows)),
+        seconds=time.perf_counter() - t0,
+    )
+
+
+# --- refine -----------------------------------------------------------------------------------
+
+
+def run_refine(ctx: Any) -> None:
+    from splatr_data.tables import read_table, write_table
+
+    cfg = ctx.config
+    t0 = time.perf_counter()
+    nodes_dir = ctx.input_dir("nodes")
+    nmeta = read_meta(nodes_dir)
+    profile = inherit_profile(cfg.profile, nodes_dir)
+    dim = int(nmeta["descriptor_dim"])
+    spec = nodes_spec(dim)
+    rows = read_table(nodes_dir / "nodes.parquet", spec).to_pylist()
+    rec = ctx.episode.open_recording("unshuffle")
+    goal = open_goal_views(ctx.input_dir("render"))
+    models: dict[str, Any] = {}
+    predictor = None
+    if profile == "foundation" and any(r["kept"] for r in rows):
+        from splatr_pipeline.perception.models import load_sam
+
+        predictor, info = load_sam(
+            cfg.sam_variant, cfg.sam_path, device=ctx.device, allow_random=cfg.allow_random_weights
+        )
+        models["sam"] = info.to_dict()
+    for r in rows:
+        if not r["kept"]:
+            continue
+        f = r["best_frame"]
+        rgb = rec.rgb(f) if r["side"] == "current" else np.asarray(goal.rgb(f))
+        prior = masks.png_to_mask(r["best_mask_png"])
+        h, w = prior.shape
+        box = masks.expand_box(tuple(r["best_bbox_px"]), cfg.box_margin_px, w, h)
+        if predictor is not None:
+            predictor.set_image(np.ascontiguousarray(rgb))
+            out, _, _ = predictor.predict(
+                box=np.array(box, dtype=np.float32), multimask_output=False
+            )
+            refined = out[0].astype(bool)
+            if not refined.any():
+                refined = prior
+        else:
+            refined = masks.grabcut_refine(
+                rgb,
+                prior,
+                tuple(r["best_bbox_px"]),
+                margin_px=cfg.box_margin_px,
+                iters=cfg.geo_grabcut_iters,
+            )
+        r["refined_mask_png"] = masks.mask_to_png(refined)
+        r["pixel"] = list(masks.central_pixel(refined))
+    prune_duplicates(rows, profile, cfg)
+    write_table(
+        Path(ctx.out_dir) / "nodes.parquet",
+        spec,
+        rows,
+        config_hash=_hash(cfg),
+        extra_metadata={"profile": profile, "stage": "refine"},
+    )
+    write_meta(
+        ctx.out_dir,
+        "refine",
+        profile,
+        asdict(cfg),
+        models=models,
+        descriptor_dim=dim,
+        kept=int(sum(r["kept"] for r in rows)),
+        seconds=time.perf_counter() - t0,
+    )
+
+
+def prune_duplicates(rows: list[dict[str, Any]], profile: str, cfg: Any) -> None:
+    """Mark same-side duplicates in place (``kept`` False, ``duplicate_of``): foundation by
+    descriptor cosine > ``duplicate_cosine``; geometric by point-cloud overlap >
+    ``geo_duplicate_overlap``. The node with more merged regions survives."""
+    live = sorted((r for r in rows if r["kept"]), key=lambda r: (-r["merge_count"], r["node_id"]))
+    pts = {r["node_id"]: np.asarray(r["points"], np.float32).reshape(-1, 3) for r in live}
+    survivors: list[dict[str, Any]] = []
+    for r in live:
+        dup = None
+        for s in survivors:
+            if s["side"] != r["side"]:
+                continue
+            if profile == "foundation":
+                a, b = np.asarray(r["descriptor"]), np.asarray(s["descriptor"])
+                same = (
+                    float(a @ b / max(np.linalg.norm(a) * np.linalg.norm(b), 1e-8))
+                    > cfg.duplicate_cosine
+                )
+            else:
+                same = (
+                    geometry.overlap(pts[r["node_id"]], pts[s["node_id"]], 0.03)
+                    > cfg.geo_duplicate_overlap
+                )
+            if same:
+                dup = s
+                break
+        if dup is None:
+            survivors.append(r)
+        else:
+            r["kept"], r["duplicate_of"] = False, dup["node_id"]
+            r["drop_reason"] = f"duplicate of node {dup['node_id']}"
+
+
+# --- match ------------------------------------------------------------------------------------
+
+
+def similarity_matrix(cur: list[dict], gol: list[dict], profile: str, cfg: Any) -> np.ndarray:
+    """[len(cur), len(gol)]: descriptor cosine (foundation); colour·w + shape·(1−w) (geometric)."""
+    if not cur or not gol:
+        return np.zeros((len(cur), len(gol)), np.float32)
+    cos = descriptors.cosine_matrix(
+        np.array([r["descriptor"] for r in cur]), np.array([r["descriptor"] for r in gol])
+    )
+    if profile == "foundation":
+        return cos
+    shp = np.array(
+        [[geometry.shape_similarity(a["shape"], b["shape"]) for b in gol] for a in cur], np.float32
+    )
+    w = cfg.geo_colour_weight
+    return (w * cos + (1 - w) * shp).astype(np.float32)
+
+
+def run_match(ctx: Any) -> None:
+    from splatr_data.errors import ConfigError
+    from splatr_data.tables import read_table, write_table
+
+    cfg = ctx.config
+    t0 = time.perf_counter()
+    ref_dir = ctx.input_dir("refine")
+    rmeta = read_meta(ref_dir)
+    profile = inherit_profile(cfg.profile, ref_dir)
+    rows = read_table(
+        ref_dir / "nodes.parquet", nodes_spec(int(rmeta["descriptor_dim"]))
+    ).to_pylist()
+    cur = [r for r in rows if r["kept"] and r["side"] == "current"]
+    gol = [r for r in rows if r["kept"] and r["side"] == "goal"]
+    if cfg.method not in matching.MATCHERS:
+        raise ConfigError(f"unknown matcher {cfg.method!r}; expected {sorted(matching.MATCHERS)}")
+    sim = similarity_matrix(cur, gol, profile, cfg)
+    thr = cfg.geo_min_similarity if profile == "geometric" else cfg.min_similarity
+    pairs = matching.MATCHERS[cfg.method](sim, thr)
+    out = []
+    for k, (i, j, s) in enumerate(pairs):
+        a, b = cur[i], gol[j]
+        pa_ = np.asarray(a["points"], np.float32).reshape(-1, 3)
+        pb_ = np.asarray(b["points"], np.float32).reshape(-1, 3)
+        disp = float(np.linalg.norm(np.asarray(a["centroid"]) - np.asarray(b["centroid"])))
+        ov = geometry.overlap(pa_, pb_, cfg.overlap_radius_m)
+        kind = matching.match_kind(
+            disp,
+            ov,
+            open_max_displacement_m=cfg.open_max_displacement_m,
+            open_min_overlap=cfg.open_min_overlap,
+        )
+        out.append(
+            {
+                "match_id": k,
+                "kind": kind,
+                "similarity": s,
+                "displacement_m": disp,
+                "overlap": ov,
+                "current_node_id": a["node_id"],
+                "goal_node_id": b["node_id"],
+                "current_centroid": a["centroid"],
+                "goal_centroid": b["centroid"],
+                "current_frame": a["best_frame"],
+                "current_pixel": a["pixel"],
+                "current_bbox": a["best_bbox_px"],
+                "goal_frame": b["best_frame"],
+                "goal_pixel": b["pixel"],
+                "goal_bbox": b["best_bbox_px"],
+            }
+        )
+    write_table(
+        Path(ctx.out_dir) / "matches.parquet",
+        MATCHES,
+        out,
+        config_hash=_hash(cfg),
+        extra_metadata={"profile": profile},
+    )
+    write_meta(
+        ctx.out_dir,
+        "match",
+        profile,
+        asdict(cfg),
+        matches=len(out),
+        current_nodes=len(cur),
+        goal_nodes=len(gol),
+        seconds=time.perf_counter() - t0,
+    )
+
+
+# --- direct runner (tests, benchmarks) ---------------------------------------------------------
+
+CHAIN = ("features", "detect", "nodes", "refine", "match")
+RUNS = {
+    "features": run_features,
+    "detect": run_detect,
+    "nodes": run_nodes,
+    "refine": run_refine,
+    "match": run_match,
+}
+INPUTS = {
+    "features": ("render",),
+    "detect": ("render", "features"),
+    "nodes": ("render", "features", "detect"),
+    "refine": ("render", "nodes"),
+    "match": ("refine",),
+}
+
+
+def run_chain(
+    episode: Any,
+    render_dir: Path,
+    work_dir: Path,
+    configs: dict[str, Any] | None = None,
+    *,
+    device: str = "cpu",
+) -> dict[str, Path]:
+    """Run the five perception stages in order into ``work_dir/<stage>`` without the stage cache
+    (tests and benchmarks; ``splatr process`` uses the registry runner). Returns stage folders."""
+    import shutil
+
+    from splatr_pipeline.perception.config import CONFIGS
+    from splatr_pipeline.stages import StageContext
+
+    configs = configs or {}
+    dirs: dict[str, Path] = {"render": Path(render_dir)}
+    for name in CHAIN:
+        out = Path(work_dir) / name
+        if out.exists():
+            shutil.rmtree(out)
+        out.mkdir(parents=True)
+        cfg = configs.get(name) or CONFIGS[name]()
+        ctx = StageContext(
+            episode=episode,
+            config=cfg,
+            device=device,
+            out_dir=out,
+            inputs={k: dirs[k] for k in INPUTS[name]},
+            show_progress=False,
+        )
+        RUNS[name](ctx)
+        dirs[name] = out
+    return dirs
