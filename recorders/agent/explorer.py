@@ -1,0 +1,292 @@
+"""The exploring agent: frontier goals on the occupancy map, fast-marching paths, 360-degree scans
+at two camera pitches (down to see the floor and table tops, level to see shelves and walls).
+
+The same policy explores the walkthrough and the unshuffle stage. It is deterministic: no random
+numbers, ties broken by cell order. It sees only observations (RGB-D + pose), never ground truth.
+
+Use :meth:`Explorer.act` one step at a time (the recorder does), or :func:`explore` to run it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from recorders.agent.mapping import AgentPose, MapConfig, OccupancyMap, pose_from_T
+from recorders.agent.navigation import (
+    MOVES,
+    NavConfig,
+    _shifted,
+    goal_travel_time,
+    nav_action,
+    pitch_actions,
+    planning_window,
+)
+from recorders.agent.planner import disc, frontier
+from recorders.protocol import World, WorldSettings
+from splatr_data.types import Action, ActionKind, Observation, StepResult
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ExplorerConfig:
+    """Exploration settings. Lengths in metres, pitches in degrees (positive = looking down)."""
+
+    map: MapConfig = field(default_factory=MapConfig)
+    nav: NavConfig = field(default_factory=NavConfig)
+    #: pitch while walking
+    walk_pitch_deg: float = 30.0
+    #: pitches of the 360-degree scans, in order
+    scan_pitches_deg: tuple[float, ...] = (30.0, 0.0)
+    #: scan again only this far from every earlier scan
+    scan_spacing_m: float = 1.25
+    #: goals are free cells within this distance of a frontier
+    goal_near_frontier_m: float = 0.5
+    #: a goal must have at least this many unseen cells within ``gain_radius_m``
+    min_gain_cells: int = 30
+    gain_radius_m: float = 1.5
+    #: cells near a goal already tried are not chosen again
+    tried_radius_m: float = 0.6
+    #: give up on a goal after this many steps
+    max_steps_per_goal: int = 40
+    #: consecutive failed moves before the current goal is dropped
+    max_failed_moves: int = 3
+
+
+class Explorer:
+    """Frontier exploration policy; call :meth:`act` with each new observation."""
+
+    def __init__(self, settings: WorldSettings, config: ExplorerConfig | None = None):
+        self.settings = settings
+        self.config = config or ExplorerConfig()
+        self.map: OccupancyMap | None = None
+        self._queue: deque[Action] = deque()
+        self._goal: np.ndarray | None = None
+        self._goal_cell: np.ndarray | None = None
+        self._goal_steps = 0
+        self._failed = 0
+        self._tried: list[np.ndarray] = []
+        self._scans: list[np.ndarray] = []
+        self._started = False
+        self.finished = False
+        self.steps = 0
+        self.goals_chosen = 0
+
+    # --- the policy ------------------------------------------------------------------------------
+
+    def act(
+        self,
+        obs: Observation,
+        last_action: Action | None = None,
+        last_result: StepResult | None = None,
+    ) -> Action | None:
+        """The next action after seeing ``obs``; None when exploration is complete."""
+        pose = pose_from_T(obs.T_world_cam)
+        if self.map is None:
+            self.map = OccupancyMap.centred_on(pose.xy, self.config.map)
+        if last_action is not None and last_result is not None:
+            if not last_result.success:
+                self._on_failure(last_action, pose)
+            elif last_action.kind in MOVES:
+                self._failed = 0
+        self.map.integrate(obs)
+        action = self._next(pose)
+        if action is None:
+            self.finished = True
+        else:
+            self.steps += 1
+        return action
+
+    def _on_failure(self, action: Action, pose: AgentPose) -> None:
+        if action.kind in MOVES:
+            xy = _shifted(pose, self.settings.grid_m, MOVES[action.kind])
+            self.map.mark_collision(xy, radius_m=0.05)
+            self._failed += 1
+            self._queue.clear()
+        elif action.kind in (ActionKind.LOOK_UP, ActionKind.LOOK_DOWN):
+            # at a pitch limit: drop the rest of the pitch changes queued
+            self._queue = deque(
+                a for a in self._queue if a.kind not in (ActionKind.LOOK_UP, ActionKind.LOOK_DOWN)
+            )
+
+    def _next(self, pose: AgentPose) -> Action | None:
+        if not self._started:
+            self._started = True
+            self._queue.extend(self._scan_actions(pose))
+        if self._queue:
+            return self._queue.popleft()
+        for _ in range(8):  # choose goals until one yields an action
+            if self._goal is None:
+                if self._should_scan(pose):
+                    self._queue.extend(self._scan_actions(pose))
+                    if self._queue:
+                        return self._queue.popleft()
+                if not self._choose_goal(pose):
+                    return None
+            done = (
+                self._goal_steps >= self.config.max_steps_per_goal
+                or self._failed >= self.config.max_failed_moves
+                or not self._goal_still_useful()
+            )
+            if not done:
+                d = nav_action(self.map, pose, self._goal, self.settings, self.config.nav)
+                if d.status == "move":
+                    self._goal_steps += 1
+                    fix = pitch_actions(
+                        pose.pitch_down_deg, self.config.walk_pitch_deg, self.settings.look_deg
+                    )
+                    if fix:  # walk with the camera tilted down to see obstacles ahead
+                        return fix[0]
+                    return d.action
+            self._drop_goal()
+        return None
+
+    # --- goals -----------------------------------------------------------------------------------
+
+    def _drop_goal(self) -> None:
+        if self._goal_cell is not None:
+            self._tried.append(self._goal_cell)
+        self._goal = None
+        self._goal_cell = None
+        self._goal_steps = 0
+        self._failed = 0
+
+    def _unknown(self, win: tuple[slice, slice] | None = None) -> np.ndarray:
+        win = win or (slice(0, self.map.shape[0]), slice(0, self.map.shape[1]))
+        seen = self.map.seen[win]
+        return ~(ndimage.binary_closing(seen, iterations=2) | self.map.free[win])
+
+    def _goal_still_useful(self) -> bool:
+        c = self._goal_cell
+        r = math.ceil(self.config.gain_radius_m / self.map.resolution_m)
+        win = (
+            slice(max(c[0] - r, 0), c[0] + r + 1),
+            slice(max(c[1] - r, 0), c[1] + r + 1),
+        )
+        return int(self._unknown(win).sum()) >= self.config.min_gain_cells
+
+    def _choose_goal(self, pose: AgentPose) -> bool:
+        """Nearest (by travel time) free cell near a frontier with enough unseen cells around."""
+        m, cfg = self.map, self.config
+        win = planning_window(m, pose.xy, None, cfg.nav)
+        off = np.array([win[0].start, win[1].start])
+        free = m.free[win]
+        fr = frontier(free, m.seen[win])
+        if not fr.any():
+            return False
+        near = ndimage.binary_dilation(fr, structure=disc(cfg.goal_near_frontier_m, m.resolution_m))
+        cand = near & free
+        k = disc(cfg.tried_radius_m, m.resolution_m)
+        for c in self._tried:
+            _stamp(cand, c - off, k, False)
+        if not cand.any():
+            return False
+        here = np.zeros(m.shape, bool)
+        hc = m.world_to_cell(pose.xy)
+        here[hc[0], hc[1]] = True
+        t, _, _ = goal_travel_time(m, here, pose.xy, cfg.nav, win)
+        # unseen cells in a square of side 2 * gain_radius around each cell
+        side = 2 * math.ceil(cfg.gain_radius_m / m.resolution_m) + 1
+        unknown = self._unknown(win).astype(np.float32)
+        gain = ndimage.uniform_filter(unknown, size=side, mode="constant") * side * side
+        ok = cand & np.isfinite(t) & (gain >= cfg.min_gain_cells)
+        cells = np.argwhere(ok)
+        if cells.size == 0:
+            return False
+        # nearest first; among near-equal ones, the one with more unseen cells around it
+        cost = t[ok] - 0.002 * gain[ok]
+        best_local = cells[int(np.argmin(cost))]
+        best = best_local + off
+        goal = np.zeros(m.shape, bool)
+        _stamp(goal, best, disc(0.2, m.resolution_m), True)
+        reach = np.zeros(m.shape, bool)
+        reach[win] = np.isfinite(t)
+        self._goal = (goal & reach) | _single(m.shape, best)
+        self._goal_cell = best
+        self._goal_steps = 0
+        self._failed = 0
+        self.goals_chosen += 1
+        log.debug("goal %d at cell %s (%.2f m away)", self.goals_chosen, best, t[tuple(best_local)])
+        return True
+
+    # --- scans -----------------------------------------------------------------------------------
+
+    def _should_scan(self, pose: AgentPose) -> bool:
+        c = pose.xy
+        return all(np.hypot(*(c - s)) >= self.config.scan_spacing_m for s in self._scans)
+
+    def _scan_actions(self, pose: AgentPose) -> list[Action]:
+        """Full turns at each scan pitch, alternating direction, then back to the walk pitch."""
+        self._scans.append(pose.xy.copy())
+        n = max(round(360.0 / self.settings.rotate_deg), 1)
+        acts: list[Action] = []
+        pitch = pose.pitch_down_deg
+        for i, p in enumerate(self.config.scan_pitches_deg):
+            acts += pitch_actions(pitch, p, self.settings.look_deg)
+            pitch = p
+            kind = ActionKind.ROTATE_LEFT if i % 2 == 0 else ActionKind.ROTATE_RIGHT
+            acts += [Action(kind) for _ in range(n - 1)]
+        acts += pitch_actions(pitch, self.config.walk_pitch_deg, self.settings.look_deg)
+        return acts
+
+
+def _stamp(mask: np.ndarray, c: np.ndarray, kernel: np.ndarray, value: bool) -> None:
+    r = kernel.shape[0] // 2
+    ys, xs = np.nonzero(kernel)
+    cells = np.stack([ys - r + c[0], xs - r + c[1]], axis=1)
+    ok = (
+        (cells[:, 0] >= 0)
+        & (cells[:, 0] < mask.shape[0])
+        & (cells[:, 1] >= 0)
+        & (cells[:, 1] < mask.shape[1])
+    )
+    cells = cells[ok]
+    mask[cells[:, 0], cells[:, 1]] = value
+
+
+def _single(shape: tuple[int, int], c: np.ndarray) -> np.ndarray:
+    out = np.zeros(shape, bool)
+    out[c[0], c[1]] = True
+    return out
+
+
+@dataclass
+class ExploreResult:
+    steps: int
+    finished: bool
+    free_area_m2: float
+    seen_area_m2: float
+
+
+def explore(
+    world: World,
+    max_steps: int,
+    *,
+    config: ExplorerConfig | None = None,
+    obs: Observation | None = None,
+    on_step: Callable[[Observation, Action, StepResult], None] | None = None,
+) -> tuple[Explorer, ExploreResult]:
+    """Run the explorer in ``world`` (already reset) for at most ``max_steps`` actions."""
+    ex = Explorer(world.settings, config)
+    obs = obs if obs is not None else world.observe()
+    action: Action | None = None
+    result: StepResult | None = None
+    while ex.steps < max_steps:
+        action = ex.act(obs, action, result)
+        if action is None:
+            break
+        result = world.step(action)
+        obs = world.observe()
+        if on_step is not None:
+            on_step(obs, action, result)
+    if ex.map is not None and ex.steps >= max_steps:
+        ex.map.integrate(obs)
+    m = ex.map
+    return ex, ExploreResult(ex.steps, ex.finished, m.free_area_m2(), m.seen_area_m2())
