@@ -192,6 +192,64 @@ def _zarr_codecs(kind: str) -> dict[str, Any]:
     return {"compressors": [BloscCodec(cname="zstd", clevel=3, shuffle="shuffle")]}
 
 
+class _ChunkWriter:
+    """Writes a Zarr v3 array's chunks straight to its store folder, frames in order.
+
+    It applies exactly the codec chain ``_zarr_codecs`` declares (transpose, delta, Blosc), so
+    zarr reads the chunks back as usual; it only skips zarr's per-call async machinery, which
+    cost ~2 ms a chunk here against ~0.5 ms for the encoding itself (bench/bench_io.py). Rows are
+    buffered per chunk (chunks of several frames are rewritten whole at each flush).
+    """
+
+    def __init__(self, array_dir: Path, kind: str):
+        from numcodecs import Blosc, Delta
+
+        self.dir = array_dir
+        meta = json.loads((array_dir / "zarr.json").read_text())
+        enc = meta["chunk_key_encoding"]
+        if (
+            enc.get("name") != "default"
+            or enc.get("configuration", {}).get("separator", "/") != "/"
+        ):
+            raise RuntimeError(f"unexpected chunk key encoding {enc} in {array_dir}")
+        self.chunk_shape = tuple(meta["chunk_grid"]["configuration"]["chunk_shape"])
+        self.dtype = np.dtype(meta["data_type"]).newbyteorder("<")
+        self.fill = meta.get("fill_value", 0) or 0
+        self.transpose = (0, 3, 1, 2) if kind == "rgb" else None
+        self.delta = Delta(dtype=self.dtype.str) if kind in ("rgb", "depth", "seg") else None
+        shuffle = Blosc.NOSHUFFLE if kind == "rgb" else Blosc.SHUFFLE
+        self.blosc = Blosc(cname="zstd", clevel=3, shuffle=shuffle)
+        self.suffix = "/".join("0" * (len(self.chunk_shape) - 1))
+        self._buffers: dict[int, np.ndarray] = {}
+        self._dirty: set[int] = set()
+
+    def put(self, index: int, row: np.ndarray) -> None:
+        c, k = divmod(index, self.chunk_shape[0])
+        buf = self._buffers.get(c)
+        if buf is None:
+            buf = self._buffers[c] = np.full(self.chunk_shape, self.fill, dtype=self.dtype)
+        buf[k] = row
+        self._dirty.add(c)
+
+    def flush(self) -> None:
+        for c in sorted(self._dirty):
+            x = self._buffers[c]
+            if self.transpose is not None:
+                x = x.transpose(self.transpose)
+            x = np.ascontiguousarray(x)
+            data = self.blosc.encode(self.delta.encode(x) if self.delta is not None else x)
+            path = self.dir / "c" / str(c) / self.suffix if self.suffix else self.dir / "c" / str(c)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f".{path.name}.tmp")
+            tmp.write_bytes(data)
+            os.replace(tmp, path)  # a rewritten multi-frame chunk is never half-written
+        self._dirty.clear()
+        last = max(self._buffers, default=-1)
+        for c in list(self._buffers):  # keep only the chunk that later frames still fill
+            if self.chunk_shape[0] == 1 or c < last:
+                del self._buffers[c]
+
+
 @dataclass
 class _Pending:
     rgb: list[np.ndarray] = field(default_factory=list)
@@ -289,6 +347,10 @@ class RecordingWriter:
                 name, shape=(cap, *shape), chunks=chunks, dtype=dtype, **_zarr_codecs(kind)
             )
             for name, (shape, chunks, dtype, kind) in layout.items()
+        }
+        self._chunk_writers = {
+            name: _ChunkWriter(self.path / ZARR_DIR / name, kind)
+            for name, (_, _, _, kind) in layout.items()
         }
 
         self._mcap_file = open(self.path / MCAP_FILE, "wb")  # noqa: SIM115 (closed in close())
@@ -442,13 +504,20 @@ class RecordingWriter:
         if len(p):
             a, b = self._flushed, self._flushed + len(p)
             self._ensure_capacity(b)
-            self._arrays["rgb"][a:b] = np.stack(p.rgb)
-            self._arrays["depth_mm"][a:b] = np.stack(p.depth_mm)
-            self._arrays["T_world_cam"][a:b] = np.stack(p.pose)
-            self._arrays["step"][a:b] = np.asarray(p.step, dtype=np.int64)
-            self._arrays["t_ns"][a:b] = np.asarray(p.t_ns, dtype=np.int64)
+            rows = {
+                "rgb": p.rgb,
+                "depth_mm": p.depth_mm,
+                "T_world_cam": p.pose,
+                "step": p.step,
+                "t_ns": p.t_ns,
+            }
             if self.with_seg:
-                self._arrays["seg"][a:b] = np.stack(p.seg)
+                rows["seg"] = p.seg
+            for name, values in rows.items():
+                writer = self._chunk_writers[name]
+                for k, v in enumerate(values):
+                    writer.put(a + k, v)
+                writer.flush()
             self._pending = _Pending()
             self._flushed = b
         self._mcap.flush()
