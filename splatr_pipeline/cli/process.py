@@ -54,6 +54,14 @@ def _parse_set(values: tuple[str, ...]) -> dict[str, dict[str, object]]:
     help="Override a stage setting.",
 )
 @click.option("--force", is_flag=True, help="Recompute even where a cached output exists.")
+@click.option(
+    "--executor",
+    default="local",
+    show_default=True,
+    type=click.Choice(["local", "ray"]),
+    help="local: in this process; ray: one Ray task per (episode, stage).",
+)
+@click.option("--ray-address", default=None, help="Ray cluster address (default: a local Ray).")
 def process(
     dataset_path: Path,
     stages: str | None,
@@ -63,13 +71,16 @@ def process(
     preset: str,
     settings: tuple[str, ...],
     force: bool,
+    executor: str,
+    ray_address: str | None,
 ) -> None:
     """Run point cloud -> splat -> goal renders -> perception -> matches on DATASET (cached)."""
     from rich.console import Console
     from tqdm.auto import tqdm
 
     from splatr_data.dataset import Dataset
-    from splatr_pipeline.stages import ProcessOptions, get_stage, run_stages
+    from splatr_pipeline.executors import get_executor
+    from splatr_pipeline.stages import ProcessOptions, get_stage, resolve_order
 
     ds = Dataset.open(dataset_path)
     stage_list = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
@@ -100,7 +111,18 @@ def process(
         },
     )
     console = Console(stderr=True)
-    for eid in tqdm(ids, desc="episodes", unit="ep", dynamic_ncols=True):
-        for run in run_stages(ds, eid, options):
-            state = "cached" if run.cached else f"{run.seconds:.1f} s"
-            console.print(f"{eid} {run.stage:<10} {run.key} {state}")
+    runner = get_executor(executor, **({"address": ray_address} if executor == "ray" else {}))
+    bar = tqdm(
+        total=len(ids) * len(resolve_order(stage_list)),
+        desc="stages",
+        unit="stage",
+        dynamic_ncols=True,
+    )
+
+    def done(run) -> None:
+        bar.update(1)
+        state = "cached" if run.cached else f"{run.seconds:.1f} s"
+        console.print(f"{run.episode_id} {run.stage:<10} {run.key} {state}")
+
+    runner.process(ds.root, ids, options, on_done=done)
+    bar.close()
