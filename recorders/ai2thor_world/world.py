@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from recorders.ai2thor_world import adapter, controller, roomr
+from recorders.ai2thor_world import adapter, roomr
+from recorders.ai2thor_world import controller as ctl
 from recorders.protocol import WorldSettings
 from splatr_data.errors import ConfigError, WorldError
 from splatr_data.types import (
@@ -34,9 +35,9 @@ log = logging.getLogger(__name__)
 INTERACTIONS = {ActionKind.PICKUP, ActionKind.OPEN, ActionKind.DROP, ActionKind.PUT}
 
 
-def controller_settings_for(settings: WorldSettings) -> controller.ControllerSettings:
+def controller_settings_for(settings: WorldSettings) -> ctl.ControllerSettings:
     """The challenge's controller settings with splatr's camera and step sizes."""
-    return controller.ControllerSettings(
+    return ctl.ControllerSettings(
         width=settings.width,
         height=settings.height,
         field_of_view=settings.vfov_deg,
@@ -55,7 +56,8 @@ class Ai2ThorWorld:
 
     ``local_build`` is a Unity build executable or folder (else ``$SPLATR_AI2THOR_BUILD``, else
     ai2thor's cache ``~/.ai2thor/releases``, downloading when online); ``platform`` forces
-    "Linux64" or "CloudRendering". The controller starts on the first :meth:`reset`.
+    "Linux64" or "CloudRendering". The controller starts on the first :meth:`reset`, unless an
+    ``ai2thor.controller.Controller`` you started yourself is passed as ``controller``.
     """
 
     name = "ai2thor"
@@ -66,19 +68,18 @@ class Ai2ThorWorld:
         *,
         local_build: str | Path | None = None,
         platform: str | None = None,
-        controller_settings: controller.ControllerSettings | None = None,
+        controller_settings: ctl.ControllerSettings | None = None,
         roomr_dir: str | Path | None = None,
+        controller: Any = None,
     ):
         self.settings = settings if settings is not None else WorldSettings()
         self.controller_settings = controller_settings or controller_settings_for(self.settings)
-        if platform is not None and platform not in controller.PLATFORMS:
-            raise ConfigError(
-                f"unknown AI2-THOR platform {platform!r}; expected {controller.PLATFORMS}"
-            )
+        if platform is not None and platform not in ctl.PLATFORMS:
+            raise ConfigError(f"unknown AI2-THOR platform {platform!r}; expected {ctl.PLATFORMS}")
         self._local_build = local_build
         self._platform = platform
         self._roomr_dir = roomr_dir
-        self._controller: Any = None
+        self._controller: Any = controller
         self._episode: roomr.RoomREpisode | None = None
         self._stage: str | None = None
         self._goal_poses: dict[str, roomr.ObjectPose] = {}
@@ -110,7 +111,7 @@ class Ai2ThorWorld:
 
     def _ensure_controller(self) -> Any:
         if self._controller is None:
-            self._controller = controller.start_controller(
+            self._controller = ctl.start_controller(
                 self.controller_settings, local_build=self._local_build, platform=self._platform
             )
         return self._controller
