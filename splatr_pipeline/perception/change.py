@@ -76,24 +76,28 @@ def geometric_changed_masks(
     depth_abs_m: float,
     depth_rel: float,
     delta_e_threshold: float,
-    edge_m: float,
+    align_px: int,
     open_px: int,
 ) -> dict[str, np.ndarray]:
     """Boolean change masks per side from the geometric maps.
 
-    A pixel changed when |residual| > abs + rel·depth, or when |residual| exceeds half of that and
-    the colour differs by more than ``delta_e_threshold``. Pixels on steep rendered-depth edges
-    (3x3 range > ``edge_m``) are ignored: there a pixel of misalignment already looks like a
-    change. A binary opening of radius ``open_px`` removes thin bands.
+    Misalignment of a pixel or two between a render and an observation makes depth edges look
+    like changes, so the observed depth (``goal + residual``) is compared with the range of the
+    rendered depth over a (2·``align_px``+1)² neighbourhood: "current" where it is nearer than
+    the neighbourhood's nearest by more than thr = abs + rel·depth, "goal" where it is farther
+    than its farthest. Where the colour also differs by more than ``delta_e_threshold``, half
+    of thr suffices. A binary opening of radius ``open_px`` removes thin bands.
     """
+    obs = goal_depth_m + residual_m
+    size = 2 * align_px + 1
+    g_lo = ndimage.minimum_filter(np.where(valid, goal_depth_m, np.inf), size)
+    g_hi = ndimage.maximum_filter(np.where(valid, goal_depth_m, -np.inf), size)
     thr = depth_abs_m + depth_rel * goal_depth_m
-    strong = np.abs(residual_m) > thr
-    weak = (np.abs(residual_m) > 0.5 * thr) & (delta_e > delta_e_threshold)
-    changed = valid & (strong | weak)
-    if edge_m > 0:
-        rng = ndimage.maximum_filter(goal_depth_m, 3) - ndimage.minimum_filter(goal_depth_m, 3)
-        changed &= rng <= edge_m
-    out = {"current": changed & (residual_m < 0), "goal": changed & (residual_m > 0)}
+    thr = np.where(delta_e > delta_e_threshold, 0.5 * thr, thr)
+    out = {
+        "current": valid & (obs < g_lo - thr),
+        "goal": valid & (obs > g_hi + thr),
+    }
     if open_px > 0:
         st = ndimage.iterate_structure(FOUR_CONNECTED, open_px)
         out = {k: ndimage.binary_opening(v, structure=st) for k, v in out.items()}
@@ -184,7 +188,7 @@ def regions_from_geometric(
     depth_abs_m: float,
     depth_rel: float,
     delta_e_threshold: float,
-    edge_m: float,
+    align_px: int,
     open_px: int,
     min_area_px: int,
     min_bbox_side_px: int,
@@ -203,7 +207,7 @@ def regions_from_geometric(
         depth_abs_m=depth_abs_m,
         depth_rel=depth_rel,
         delta_e_threshold=delta_e_threshold,
-        edge_m=edge_m,
+        align_px=align_px,
         open_px=open_px,
     )
     h, w = residual_m.shape

@@ -140,7 +140,7 @@ class DetectConfig(_ProfileOptions):
     geo_depth_abs_m: float = 0.04  # residual threshold = abs + rel * rendered depth
     geo_depth_rel: float = 0.03
     geo_delta_e: float = 18.0  # CIELAB ΔE76 that, with half the depth threshold, marks a change
-    geo_edge_m: float = 0.08  # ignore pixels on rendered-depth edges steeper than this (3x3)
+    geo_align_px: int = 1  # tolerated render/observation misalignment (px)
     geo_open_px: int = 1  # binary opening radius (removes thin misalignment bands)
     geo_min_area_px: int = 20
     geo_max_area_frac: float = 0.35  # larger regions are render failures, not objects

@@ -11,7 +11,7 @@ import numpy as np
 
 
 def hungarian(similarity: np.ndarray, min_similarity: float) -> list[tuple[int, int, float]]:
-    """Maximum-similarity one-to-one assignment; pairs with similarity <= threshold dropped.
+    """Maximum-similarity one-to-one assignment among pairs above ``min_similarity``.
 
     Returns (row, col, similarity) sorted by similarity, highest first.
     """
@@ -19,7 +19,9 @@ def hungarian(similarity: np.ndarray, min_similarity: float) -> list[tuple[int, 
 
     if similarity.size == 0:
         return []
-    rows, cols = linear_sum_assignment(-similarity)
+    # pairs at or below the threshold may not be chosen, so they cannot displace acceptable ones
+    gated = np.where(similarity > min_similarity, similarity, -1e6)
+    rows, cols = linear_sum_assignment(-gated)
     pairs = [(int(r), int(c), float(similarity[r, c])) for r, c in zip(rows, cols)]
     return sorted([p for p in pairs if p[2] > min_similarity], key=lambda p: -p[2])
 

@@ -172,12 +172,12 @@ def load_dinov2(
     ``model`` as a local folder, the HF cache (``model`` as repo id), the torch.hub checkpoints
     folder. Raises ModelWeightsError naming the tried paths when none exists.
     """
-    import torch
-    from transformers import Dinov2Model
-
     candidates, tried = _dinov2_candidates(model, path)
     snap = _hf_snapshot(model) if "/" in model and not Path(model).exists() else None
     for cand in candidates:
+        if cand.exists():
+            import torch  # only once there is something to load
+            from transformers import Dinov2Model
         if cand.is_dir() and (cand / "config.json").is_file():
             cfg = json.loads((cand / "config.json").read_text())
             is_random = bool(cfg.get(RANDOM_MARKER, False))
@@ -343,9 +343,6 @@ def load_clip(
 ) -> ClipBundle:
     """open_clip model from a local folder (open_clip_config.json + weights: the HF layout), a
     checkpoint file, or the HF cache of the tag's repo. fp16 on CUDA."""
-    import open_clip
-    import torch
-
     tried: list[str] = []
     folder: Path | None = None
     ckpt: Path | None = None
@@ -371,9 +368,17 @@ def load_clip(
             f"pre-fetch with `huggingface-cli download {repo or '<open_clip hf repo>'}` or pass "
             "clip_path (a folder with open_clip_config.json or a checkpoint file)"
         )
+    import open_clip
+    import torch
+
     precision = "fp16" if device.startswith("cuda") else "fp32"
     if folder is not None:
         cfg = json.loads((folder / "open_clip_config.json").read_text())
+        if not any(folder.glob(g) for g in ("*.safetensors", "*.bin", "*.pth")):
+            raise ModelWeightsError(
+                f"CLIP folder {folder} has open_clip_config.json but no weights file "
+                "(open_clip_model.safetensors / open_clip_pytorch_model.bin)"
+            )
         is_random = bool(cfg.get(RANDOM_MARKER, False))
         if is_random:
             _refuse_random("CLIP", folder, allow_random)
@@ -440,8 +445,6 @@ def load_sam(
     ``<file>.splatr.json`` is a test model: the sidecar's ``arch`` (encoder depth/width, image
     size) builds SAM from segment-anything's own modules at that size.
     """
-    from segment_anything import SamPredictor, sam_model_registry
-
     if variant not in SAM_CHECKPOINTS:
         raise ModelWeightsError(
             f"unknown SAM variant {variant!r}; expected {sorted(SAM_CHECKPOINTS)}"
@@ -454,6 +457,8 @@ def load_sam(
             f"SAM {variant} checkpoint not found (tried: {', '.join(map(str, cands))}); "
             f"download {name} from {SAM_URL} into {models_dir() / 'sam'} or pass sam_path"
         )
+    from segment_anything import SamPredictor, sam_model_registry
+
     side = sam_sidecar(ckpt)
     meta = json.loads(side.read_text()) if side.is_file() else {}
     is_random = bool(meta.get(RANDOM_MARKER, False))

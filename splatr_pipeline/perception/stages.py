@@ -125,7 +125,7 @@ def run_features(ctx: Any) -> None:
                     "profile": profile,
                     "grid_h": r.shape[0],
                     "grid_w": r.shape[1],
-                    "mean_similarity": float("nan"),
+                    "mean_similarity": None,
                     "changed_fraction": float((np.abs(r) > 0.05).mean()),
                     "valid_fraction": float(va.mean()),
                 }
@@ -207,7 +207,7 @@ def run_detect(ctx: Any) -> None:
                 depth_abs_m=cfg.geo_depth_abs_m,
                 depth_rel=cfg.geo_depth_rel,
                 delta_e_threshold=cfg.geo_delta_e,
-                edge_m=cfg.geo_edge_m,
+                align_px=cfg.geo_align_px,
                 open_px=cfg.geo_open_px,
                 min_area_px=cfg.geo_min_area_px,
                 min_bbox_side_px=cfg.min_bbox_side_px,
@@ -219,7 +219,7 @@ def run_detect(ctx: Any) -> None:
 
     models: dict[str, Any] = {}
     labels = [""] * len(regions)
-    label_scores = [float("nan")] * len(regions)
+    label_scores: list[float | None] = [None] * len(regions)
     kept = [True] * len(regions)
     reasons = [""] * len(regions)
     if profile == "foundation":

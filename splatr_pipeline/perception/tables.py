@@ -23,7 +23,7 @@ FRAMES = TableSpec(
             ("profile", pa.string()),
             ("grid_h", pa.int32()),
             ("grid_w", pa.int32()),
-            ("mean_similarity", pa.float32()),  # foundation: mean patch cosine; geometric: nan
+            ("mean_similarity", pa.float32()),  # foundation: mean patch cosine; geometric: null
             ("changed_fraction", pa.float32()),  # share of patches/pixels flagged changed
             ("valid_fraction", pa.float32()),  # share of pixels the splat covers with depth
         ]
@@ -46,7 +46,7 @@ def regions_spec(dim: int) -> TableSpec:
                 ("median_residual_m", pa.float32()),  # observed − rendered depth, m
                 ("mask_png", pa.binary()),  # full-frame 1-bit PNG
                 ("label", pa.string()),  # best CLIP label ("" in the geometric profile)
-                ("label_score", pa.float32()),
+                ("label_score", pa.float32()),  # null in the geometric profile
                 ("kept", pa.bool_()),
                 ("drop_reason", pa.string()),
                 ("descriptor", embedding(dim)),

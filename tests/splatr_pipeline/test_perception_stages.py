@@ -1,0 +1,159 @@
+"""Perception stages end to end on recorded episodes of the analytic box room (oracle goal
+views), both profiles; and proof that no perception stage can read ground truth."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from splatr_data.dataset import Dataset
+from splatr_data.errors import ModelWeightsError
+from splatr_data.tables import read_table
+from splatr_data.types import EpisodeSpec
+from splatr_pipeline.perception import stages, synthetic, testing
+from splatr_pipeline.perception.config import (
+    DetectConfig,
+    FeaturesConfig,
+    NodesConfig,
+    RefineConfig,
+)
+from splatr_pipeline.perception.tables import MATCHES, nodes_spec
+
+PKG = Path(stages.__file__).parent
+SIZE, FRAMES = 160, 24
+
+
+def _episode(root: Path, eid: str, *, with_gt: bool):
+    ds = Dataset.open_or_create(root / "ds")
+    ep = ds.episode(eid)
+    ep.write_spec(EpisodeSpec(eid, "synthetic", "box", "dev", 0, 0, width=SIZE, height=SIZE))
+    changed = synthetic.write_synthetic_episode(
+        ep, root / f"render_{eid}", seed=0, n_frames=FRAMES, size=SIZE, with_ground_truth=with_gt
+    )
+    return ep, root / f"render_{eid}", changed
+
+
+@pytest.fixture(scope="module")
+def geometric_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("geo")
+    ep, render, changed = _episode(root, "box__dev__0", with_gt=True)
+    dirs = stages.run_chain(ep, render, root / "work")
+    return ep, dirs, changed
+
+
+def _centre(name: str, boxes) -> np.ndarray:
+    b = next(b for b in boxes if b.name == name)
+    return (np.asarray(b.lo) + np.asarray(b.hi)) / 2
+
+
+def test_geometric_profile_finds_and_matches_the_moved_objects(geometric_run):
+    _, dirs, changed = geometric_run
+    goal = synthetic.room(0)
+    cur, _ = synthetic.shuffled(goal, 1)
+    matches = read_table(dirs["match"] / "matches.parquet", MATCHES).to_pylist()
+    moved = [n for n in changed if n.startswith("obj")]
+    assert len(moved) == 2
+    found = set()
+    for m in matches:
+        if m["kind"] != "move":
+            continue
+        for name in moved:
+            near_now = np.linalg.norm(np.subtract(m["current_centroid"], _centre(name, cur))) < 0.15
+            near_goal = np.linalg.norm(np.subtract(m["goal_centroid"], _centre(name, goal))) < 0.15
+            if near_now and near_goal:
+                found.add(name)
+    assert found == set(moved), matches
+    for m in matches:
+        assert 0 <= m["current_pixel"][0] <= 1 and 0 <= m["goal_pixel"][1] <= 1
+        assert m["similarity"] > 0.45
+    # the opened cabinet door is a current-side node in place
+    nodes = read_table(dirs["refine"] / "nodes.parquet", nodes_spec(128)).to_pylist()
+    door = _centre("cabinet_door", cur)
+    assert any(
+        n["kept"]
+        and n["side"] == "current"
+        and np.linalg.norm(np.subtract(n["centroid"], door)) < 0.3
+        for n in nodes
+    )
+    assert (
+        pq.read_schema(dirs["match"] / "matches.parquet").metadata[b"splatr.profile"]
+        == b"geometric"
+    )
+
+
+def test_no_perception_stage_reads_ground_truth(geometric_run, tmp_path):
+    """The same episode recorded without any ground truth (no seg array, no GT channel, no
+    ground_truth folder) gives byte-identical perception tables."""
+    ep_gt, dirs_gt, _ = geometric_run
+    assert (ep_gt.recording_dir("unshuffle") / "arrays.zarr" / "seg").exists()
+    ep, render, _ = _episode(tmp_path, "box__dev__0", with_gt=False)
+    assert not (ep.recording_dir("unshuffle") / "arrays.zarr" / "seg").exists()
+    assert not (ep.dir / "ground_truth").exists()
+    dirs = stages.run_chain(ep, render, tmp_path / "work")
+    for stage, table in [("detect", "regions"), ("refine", "nodes"), ("match", "matches")]:
+        a = pq.read_table(dirs_gt[stage] / f"{table}.parquet")
+        b = pq.read_table(dirs[stage] / f"{table}.parquet")
+        assert a.num_rows > 0 and a.equals(b), stage
+
+
+def test_perception_package_never_imports_ground_truth():
+    for py in PKG.glob("*.py"):
+        tree = ast.parse(py.read_text())
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                names = [node.module or ""] + [f"{node.module}.{a.name}" for a in node.names]
+            assert not any("ground_truth" in n for n in names), f"{py.name} imports {names}"
+    code = (
+        "import sys, splatr_pipeline.perception.stages, splatr_pipeline.perception.models,"
+        " splatr_pipeline.perception.profiles;"
+        "print('splatr_data.ground_truth' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_foundation_profile_runs_end_to_end_on_random_weights(geometric_run, tmp_path):
+    ep, dirs_geo, _ = geometric_run
+    dino = testing.save_random_dinov2(tmp_path / "dino", "tiny")
+    clip = testing.save_random_clip(tmp_path / "clip", "tiny")
+    sam = testing.save_random_sam(tmp_path / "sam", "vit_b", "tiny")
+    cfgs = {
+        "features": FeaturesConfig(
+            profile="foundation", dino_path=str(dino), allow_random_weights=True, short_side=224
+        ),
+        "detect": DetectConfig(clip_path=str(clip), allow_random_weights=True),
+        "nodes": NodesConfig(),
+        "refine": RefineConfig(sam_variant="vit_b", sam_path=str(sam), allow_random_weights=True),
+    }
+    # the default CLIP/SAM locations are empty: point the profile check at the test weights
+    import splatr_pipeline.perception.profiles as prof
+
+    real = prof.missing_foundation_weights
+    prof.missing_foundation_weights = lambda **kw: real(
+        **{**kw, "clip_path": str(clip), "sam_path": str(sam), "sam_variant": "vit_b"}
+    )
+    try:
+        dirs = stages.run_chain(ep, dirs_geo["render"], tmp_path / "work", cfgs)
+        meta = (dirs["features"] / "perception.json").read_text()
+        assert '"profile": "foundation"' in meta and '"random_weights": true' in meta
+        with np.load(dirs["features"] / "similarity.npz") as z:
+            assert z["similarity"].shape == (FRAMES, 16, 16)  # 160 px → 224 short side → 16²
+        read_table(dirs["match"] / "matches.parquet", MATCHES)  # schema holds
+        bad = {
+            **cfgs,
+            "features": dataclasses.replace(cfgs["features"], allow_random_weights=False),
+        }
+        with pytest.raises(ModelWeightsError, match="random test weights"):
+            stages.run_chain(ep, dirs_geo["render"], tmp_path / "work2", bad)
+    finally:
+        prof.missing_foundation_weights = real
