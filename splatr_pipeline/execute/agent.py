@@ -137,33 +137,63 @@ class Rearranger:
     def _reach(self) -> float:
         return min(self.config.view_max_dist_m, self.world.settings.reach_m)
 
-    def pixels_on(self, target: np.ndarray) -> list[tuple[float, float]]:
+    def pixels_on(
+        self, target: np.ndarray, radius_m: float | None = None
+    ) -> list[tuple[float, float]]:
         """Pixels of the current view whose observed surface is on the target (within reach)."""
         return candidate_pixels(
             self.obs.depth_m,
             self.obs.T_world_cam,
             self.obs.intrinsics,
             target,
-            radius_m=self.config.object_radius_m,
+            radius_m=radius_m or self.config.object_radius_m,
             max_range_m=self.world.settings.reach_m,
             limit=self.config.max_pixels_per_view,
         )
 
-    def views(self, target: np.ndarray):
-        """Generator of successive views of ``target``, each yielding the pixels on it seen from
-        there (possibly empty). Views come at decreasing standoff distances so that a retry
-        sees the object from another spot."""
-        reach = self._reach()
-        dists = np.linspace(
-            reach, max(self.config.view_min_dist_m + 0.3, 0.7), self.config.max_views
-        )
-        for r in dists:
+    def views(self, target: np.ndarray, radius_m: float | None = None):
+        """Generator of successive views of ``target``; each yields the pixels on it seen from
+        there (possibly empty). The first view is the navigator's best spot; each retry stands
+        somewhere else (at least ``retry_sep_m`` from every spot tried) and faces the target."""
+        # the surface acted on is nearer than the centre: stand up to half the radius farther
+        r = radius_m or self.config.object_radius_m
+        reach = min(self.config.view_max_dist_m + 0.5 * r, self.world.settings.reach_m - 0.02)
+        tried: list[np.ndarray] = []
+        for k in range(self.config.max_views):
             self._check_budget()
-            self.nav.go_to_view(
-                target, max_steps=self.config.max_nav_steps, reach_m=float(r), attempts=2
-            )
+            if k == 0:
+                self.nav.go_to_view(
+                    target, max_steps=self.config.max_nav_steps, reach_m=reach, attempts=2
+                )
+            else:
+                spot = self._other_spot(target, reach, tried)
+                if spot is None:
+                    return
+                self.nav.go_to(spot, max_steps=self.config.max_nav_steps)
+                self._check_budget()
+                self.nav.look_at(target)
             self._check_budget()
-            yield self.pixels_on(target)
+            tried.append(self.nav.pose.xy.copy())
+            yield self.pixels_on(target, radius_m)
+
+    def _other_spot(
+        self, target: np.ndarray, reach: float, tried: list[np.ndarray]
+    ) -> np.ndarray | None:
+        """The nearest view spot of ``target`` away from the spots already tried."""
+        m = self.nav.map
+        spots = self.nav.view_spots(target, reach_m=reach, min_dist_m=self.config.view_min_dist_m)
+        cells = np.argwhere(spots)
+        if cells.size == 0:
+            return None
+        xy = m.cell_to_world(cells)
+        far = np.ones(len(xy), bool)
+        for t in tried:
+            far &= np.linalg.norm(xy - t[None], axis=1) >= self.config.retry_sep_m
+        if not far.any():
+            return None
+        xy = xy[far]
+        here = self.nav.pose.xy
+        return xy[int(np.argmin(np.linalg.norm(xy - here[None], axis=1)))]
 
     # ---- the match loop ---------------------------------------------------------------------
 
@@ -219,39 +249,73 @@ class Rearranger:
         self._place(dst, out)
 
     def _place(self, dst: np.ndarray, out: MatchOutcome) -> None:
+        """Stand where the goal point is in reach and in view; drop with snap there. Where the
+        snap's preconditions fail (not reached, hidden) or the drop does, put the object on the
+        surface at the goal point; if nothing works, put it down to free the hand."""
         self.nav.go_to_view(
             dst, max_steps=self.config.max_nav_steps, reach_m=self.config.place_max_dist_m
         )
         self._check_budget()
-        res = self.act(Action(ActionKind.DROP))
-        if res.success and self.world.held_object is None:
-            out.placed, out.place_mode, out.status = True, "snap", "placed"
-            return
+        cam = np.asarray(self.obs.T_world_cam)[:3, 3]
+        reachable = float(np.linalg.norm(dst - cam)) <= self.world.settings.reach_m
+        if reachable and self.nav.in_view(dst):
+            res = self.act(Action(ActionKind.DROP))
+            if res.success and self.world.held_object is None:
+                out.placed, out.place_mode, out.status = True, "snap", "placed"
+                return
+            out.message = res.message
         uv, _ = project(dst[None], self.obs.T_world_cam, self.obs.intrinsics)
-        res = self._pixel_action(
-            ActionKind.PUT,
-            (float(np.clip(uv[0, 0], 0, 1)), float(np.clip(uv[0, 1], 0, 1))),
-            point_world=tuple(float(v) for v in dst),
-        )
-        if res.success and self.world.held_object is None:
-            out.placed, out.place_mode, out.status = True, "put", "placed"
-            return
-        out.message = res.message
+        tries = [(float(np.clip(uv[0, 0], 0, 1)), float(np.clip(uv[0, 1], 0, 1)), dst)]
+        tries += [(u, v, None) for u, v in self.pixels_on(dst)]
+        for u, v, point in tries:
+            res = self._pixel_action(
+                ActionKind.PUT,
+                (u, v),
+                **({"point_world": tuple(float(c) for c in point)} if point is not None else {}),
+            )
+            if res.success and self.world.held_object is None:
+                out.placed, out.place_mode, out.status = True, "put", "placed"
+                return
+            out.message = res.message
+        res = self.act(Action(ActionKind.DROP))  # free the hand for the next match
+        out.place_mode = "dropped" if res.success else None
+
+    def goal_openness(self, match: dict) -> float:
+        """Estimate the openness to set from the node pair (perception only).
+
+        A drawer or door opens toward the side it is seen from, so the sign of the goal node's
+        displacement from the current node along the direction to the camera says which way to
+        go: goal farther out means open by (distance / ``open_travel_m``), goal farther in means
+        close (openness 0, the usual goal state). A match may carry ``goal_openness``.
+        """
+        given = match.get("goal_openness")
+        if given is not None and not (isinstance(given, float) and math.isnan(given)):
+            return float(np.clip(given, 0.0, 1.0))
+        cur = np.asarray(match["current_centroid"], dtype=np.float64)
+        goal = np.asarray(match["goal_centroid"], dtype=np.float64)
+        cam = np.asarray(self.obs.T_world_cam)[:3, 3]
+        out_dir = cam[:2] - cur[:2]
+        n = float(np.linalg.norm(out_dir))
+        if n < 1e-6:
+            return 0.0
+        delta = goal[:2] - cur[:2]
+        if float(np.dot(delta, out_dir / n)) <= 0.0:
+            return 0.0
+        # the two centroids lie on the slide axis: their distance is the travel between states
+        # (the current state is taken as closed, the common case when the goal is more open)
+        return float(np.clip(np.linalg.norm(delta) / self.config.open_travel_m, 0.0, 1.0))
 
     def _open(self, match: dict, out: MatchOutcome) -> None:
         target = np.asarray(match["current_centroid"], dtype=np.float64)
-        openness = match.get("goal_openness")
-        kw = {}
-        if openness is not None and not (isinstance(openness, float) and math.isnan(openness)):
-            kw["openness"] = float(openness)
         self._phase = "open"
         seen = False
-        for pixels in self.views(target):
+        for pixels in self.views(target, self.config.openable_radius_m):
             out.views_tried += 1
             seen |= bool(pixels)
+            openness = self.goal_openness(match)
             for uv in pixels:
                 out.pixels_tried += 1
-                res = self._pixel_action(ActionKind.OPEN, uv, **kw)
+                res = self._pixel_action(ActionKind.OPEN, uv, openness=openness)
                 if res.success:
                     out.status = "opened"
                     return
