@@ -195,9 +195,9 @@ def local_build_path(local_build: str | Path | None) -> Path | None:
 BUILD_HOST = "s3-us-west-2.amazonaws.com"
 
 
-def host_resolves(host: str, timeout_s: float = 1.5) -> bool:
-    """Whether ``host`` resolves within ``timeout_s`` (a DNS lookup in a daemon thread, so a
-    hanging resolver cannot stall the caller)."""
+def host_lookup(host: str, timeout_s: float = 1.5) -> bool | None:
+    """Whether ``host`` resolves: True, False, or None when the resolver gave no answer within
+    ``timeout_s`` (the lookup runs in a daemon thread, so a hanging resolver cannot stall us)."""
     import socket
     import threading
 
@@ -213,7 +213,11 @@ def host_resolves(host: str, timeout_s: float = 1.5) -> bool:
     t = threading.Thread(target=lookup, daemon=True)
     t.start()
     t.join(timeout_s)
-    return bool(result and result[0])
+    return result[0] if result else None
+
+
+def host_resolves(host: str, timeout_s: float = 1.5) -> bool:
+    return host_lookup(host, timeout_s) is True
 
 
 def offline_message(platform: str, commit_id: str, cause: str) -> str:
@@ -274,6 +278,14 @@ def start_controller(
         kwargs.pop("commit_id")
 
     plat_name = choice.name if choice is not None else "Linux64"
+    # ai2thor looks the build up on its host with no timeout; where the resolver hangs, say so
+    # now instead of hanging with it (a quick "no" still goes through ai2thor's own check)
+    must_download = exe is None and plat_name not in cached_builds(settings.commit_id)
+    if must_download and host_lookup(BUILD_HOST, timeout_s=2.0) is None:
+        cause = f"no answer resolving {BUILD_HOST} within 2 s"
+        if why:
+            cause += f"; also: {why}"
+        raise SimulatorUnavailableError(offline_message(plat_name, settings.commit_id, cause))
     t0 = time.monotonic()
     try:
         controller = ai2thor.controller.Controller(**kwargs)

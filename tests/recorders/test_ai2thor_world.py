@@ -67,6 +67,23 @@ def test_probe_is_fast_and_says_why():
     assert ok is False and "\n" not in why and "build" in why
 
 
+@pytest.mark.skipif(bool(controller.cached_builds()), reason="an AI2-THOR build is cached")
+def test_a_hanging_resolver_does_not_hang_the_start(monkeypatch):
+    import socket
+
+    def hang(*args, **kwargs):
+        time.sleep(3.0)
+        raise OSError("no answer")
+
+    monkeypatch.setattr(socket, "getaddrinfo", hang)
+    monkeypatch.delenv(controller.ENV_BUILD, raising=False)
+    t0 = time.monotonic()
+    with pytest.raises(SimulatorUnavailableError) as info:
+        controller.start_controller(controller.ControllerSettings())
+    assert time.monotonic() - t0 < 5.0
+    assert "within 2 s" in str(info.value) and "--ai2thor-build PATH" in str(info.value)
+
+
 def test_missing_local_build_is_named(tmp_path):
     missing = tmp_path / "thor-Linux64-local" / "thor-Linux64-local"
     (spec,) = episode_specs("roomr:val:0", data_dir=ROOMR_DIR)
