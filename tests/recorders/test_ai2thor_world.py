@@ -10,7 +10,9 @@ event's metadata.
 from __future__ import annotations
 
 import copy
+import importlib.util
 import json
+import os
 import time
 from pathlib import Path
 
@@ -57,6 +59,27 @@ def test_reset_without_a_build_fails_fast_with_one_clear_line(monkeypatch):
     assert f"thor-Linux64-{controller.THOR_COMMIT_ID}" in msg and ".ai2thor/releases" in msg
     assert "--ai2thor-build PATH" in msg
     assert "Invalid commit_id" not in msg  # ai2thor's misleading wording is not passed on
+
+
+@offline_only
+def test_splatr_record_on_ai2thor_ends_with_the_message(tmp_path):
+    import subprocess
+    import sys
+
+    if importlib.util.find_spec("splatr_pipeline.cli.record") is None:
+        pytest.skip("splatr record is not in this build")
+    env = {**os.environ, roomr.ENV_DATA_DIR: str(ROOMR_DIR), "HF_HUB_OFFLINE": "1"}
+    env.pop(controller.ENV_BUILD, None)
+    cmd = [sys.executable, "-m", "splatr_pipeline", "record", "--world", "ai2thor"]
+    cmd += ["--episodes", "roomr:val:0", "--out", str(tmp_path / "ds")]
+    t0 = time.monotonic()
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=60)
+    elapsed = time.monotonic() - t0
+    assert proc.returncode == 2, proc.stderr
+    err_lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("error:")]
+    assert len(err_lines) == 1 and "--ai2thor-build PATH" in err_lines[0]
+    assert "Traceback" not in proc.stderr
+    assert elapsed < 5.0
 
 
 @offline_only
