@@ -74,6 +74,8 @@ class Surface:
     lo: np.ndarray  # (xmin, ymin)
     hi: np.ndarray  # (xmax, ymax)
     ray_z: tuple[float, ...]
+    #: geom ids that belong to this surface's furniture (a ray must land on one of them)
+    geoms: frozenset[int] = frozenset()
 
 
 @dataclass
@@ -216,7 +218,7 @@ def _attach_item(spec: Any, item: Item) -> None:
 
 
 def _attach_object(spec: Any, key: str, park: np.ndarray) -> None:
-    child, top = load_asset(key)
+    _child, top = load_asset(key)  # keep the child spec alive while attaching
     frame = spec.worldbody.add_frame()
     frame.pos = list(park)
     body = frame.attach_body(top, f"{key}/", "")
@@ -410,26 +412,19 @@ def _tables(layout: RoomLayout, m: Any, parks: dict[str, np.ndarray]) -> BuiltRo
         if not item.surface:
             continue
         bodies = [b for b in prefixed(f"{item.name}/") if static_body[b]]
-        pts = np.concatenate(
-            [_geom_world_corners(m, d, g) for g in range(m.ngeom) if m.geom_bodyid[g] in bodies]
-        )
+        geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] in bodies]
+        pts = np.concatenate([_geom_world_corners(m, d, g) for g in geoms])
         lo, hi = pts.min(0), pts.max(0)
         margin = 0.08
+        ray_z = (float(hi[2]) + 0.05, *item.levels)
         surfaces.append(
-            Surface(
-                item.name, lo[:2] + margin, hi[:2] - margin, (float(hi[2]) + 0.05, *item.levels)
-            )
+            Surface(item.name, lo[:2] + margin, hi[:2] - margin, ray_z, frozenset(geoms))
         )
     for c in layout.counters:
         half = np.array(c.size[:2]) / 2
-        surfaces.append(
-            Surface(
-                c.name,
-                np.array(c.xy) - half + 0.06,
-                np.array(c.xy) + half - 0.06,
-                (c.size[2] + 0.05,),
-            )
-        )
+        top_geom = frozenset({m.geom(f"{c.name}/top").id})
+        lo, hi = np.array(c.xy) - half + 0.06, np.array(c.xy) + half - 0.06
+        surfaces.append(Surface(c.name, lo, hi, (c.size[2] + 0.05,), top_geom))
     room = BuiltRoom(
         layout=layout,
         model=m,

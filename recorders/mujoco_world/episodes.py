@@ -185,8 +185,9 @@ def agent_start(
     ys = np.arange(grid_m, D - 0.2 + 1e-9, grid_m)
     cells = [(float(x), float(y)) for x in xs for y in ys if free(x, y)]
     x, y = cells[int(rng.integers(len(cells)))]
-    n_yaw = max(1, round(360.0 / rotate_deg))
-    yaw = float(rng.integers(n_yaw)) * rotate_deg
+    # face the room centre (to the nearest multiple of rotate_deg)
+    toward = np.degrees(np.arctan2(D / 2 - y, W / 2 - x)) % 360.0
+    yaw = float(round(toward / rotate_deg) * rotate_deg) % 360.0
     return x, y, yaw, -30.0
 
 

@@ -54,14 +54,14 @@ class RoomLayout:
 LAYOUTS: dict[str, RoomLayout] = {
     "livingroom": RoomLayout(
         name="livingroom",
-        description="living room 6 x 5 m: sofa set with coffee table, TV table, book shelf, "
+        description="living room 6 x 5 m: four seats, oval table, book shelf, "
         "two 3-drawer dressers, plant, lamp; 18 objects",
         size=(6.0, 5.0),
         floor_texture="seamless_wood_planks_floor.png",
         wall_texture="cream-plaster.png",
         items=(
-            Item("coffee_table_seats", "sofa_set", (2.7, 2.3)),
-            Item("living_room_table", "tv_table", (3.2, 4.35)),
+            Item("coffee_table_seats", "seats", (2.7, 2.3)),
+            Item("living_room_table", "oval_table", (3.2, 4.35)),
             Item("book_shelf", "book_shelf", (0.3, 3.4), yaw_deg=90.0, levels=(0.55, 0.95, 1.35)),
             Item("wooden_cabinet", "dresser_wood", (5.62, 2.2), yaw_deg=-90.0),
             Item("white_cabinet", "dresser_white", (1.2, 0.34), yaw_deg=180.0),

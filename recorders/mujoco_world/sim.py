@@ -131,12 +131,15 @@ def support_below(
     z0: float,
     exclude_body: int = -1,
     static_only: bool = True,
+    geoms: frozenset[int] | None = None,
 ) -> float | None:
-    """Height of the first surface below (x, y, z0); None if none or it is not static."""
+    """Height of the first surface below (x, y, z0); None if none, not static or not in ``geoms``."""
     dist, gid = ray(room.model, d, np.array([x, y, z0]), np.array([0.0, 0.0, -1.0]), exclude_body)
     if dist < 0 or gid < 0:
         return None
     if static_only and not room.static_body_mask[room.model.geom_bodyid[gid]]:
+        return None
+    if geoms is not None and gid not in geoms:
         return None
     return z0 - dist
 
@@ -169,7 +172,7 @@ def try_place(
         )
         z0 = float(surface.ray_z[rng.integers(len(surface.ray_z))])
         yaw = rng.uniform(0.0, 2 * math.pi)
-        z = support_below(room, d, x, y, z0)
+        z = support_below(room, d, x, y, z0, geoms=surface.geoms or None)
         if z is None:
             continue
         q = yaw_quat(yaw)
@@ -180,7 +183,7 @@ def try_place(
         foot = box_corners(info.box_center, half * np.array([0.85, 0.85, 1.0]), pos, R)[::2, :2]
         ok = True
         for fx, fy in foot:
-            zf = support_below(room, d, fx, fy, z0)
+            zf = support_below(room, d, fx, fy, z0, geoms=surface.geoms or None)
             if zf is None or abs(zf - z) > 0.015:
                 ok = False
                 break

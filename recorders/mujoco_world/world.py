@@ -423,9 +423,21 @@ class MujocoWorld:
         name = self.room.instance_names.get(iid)
         if name is None:
             return None, p, "no object under that pixel"
-        if np.linalg.norm(p - self.camera_pose()[:3, 3]) > self.settings.reach_m:
+        cam = self.camera_pose()[:3, 3]
+        dist = np.linalg.norm(p - cam)
+        info = self._info(name)
+        if info is not None:  # distance to the object's box, like AI2-THOR's object distance
+            dist = min(dist, _box_distance(cam, object_corners(self._data, info)))
+        if dist > self.settings.reach_m:
             return None, p, f"{name} is beyond reach ({self.settings.reach_m} m)"
         return name, p, ""
+
+    def _info(self, name: str) -> Any:
+        i = self.room.object_index.get(name)
+        if i is not None:
+            return self.room.objects[i]
+        i = self.room.openable_index.get(name)
+        return None if i is None else self.room.openables[i]
 
     def _pickup(self, action: Action) -> StepResult:
         if self._held is not None:
@@ -531,6 +543,17 @@ class MujocoWorld:
     @property
     def done(self) -> bool:
         return self._done
+
+
+def _box_distance(p: np.ndarray, corners: np.ndarray) -> float:
+    """Distance from point ``p`` to an oriented box given by its 8 corners (sim order), m."""
+    o = corners[0]
+    axes = np.stack([corners[4] - o, corners[2] - o, corners[1] - o])
+    lengths = np.linalg.norm(axes, axis=1)
+    unit = axes / np.maximum(lengths[:, None], 1e-12)
+    local = unit @ (p - o)
+    outside = np.maximum(0.0, np.maximum(-local, local - lengths))
+    return float(np.linalg.norm(outside))
 
 
 def _half_height(half: np.ndarray, R: np.ndarray) -> float:
