@@ -117,7 +117,7 @@ def has_gpu() -> bool:
     return bool(glob.glob("/dev/nvidia[0-9]*")) or shutil.which("nvidia-smi") is not None
 
 
-def platform_problems(width: int = 224, height: int = 224) -> tuple[PlatformChoice | None, str]:
+def choose_platform(width: int = 224, height: int = 224) -> tuple[PlatformChoice | None, str]:
     """Pick a headless platform: Linux64 when an X display with GLX is open, CloudRendering
     when Vulkan and a GPU are present. Returns (choice, "") or (None, why not)."""
     env_display = os.environ.get("DISPLAY")
@@ -147,7 +147,7 @@ def resolve_platform(requested: str | None, width: int = 224, height: int = 224)
                 "Linux64", x_display=os.environ.get("DISPLAY") or (displays or [None])[0]
             )
         return PlatformChoice("CloudRendering", gpu_device=0)
-    choice, why = platform_problems(width, height)
+    choice, why = choose_platform(width, height)
     if choice is None:
         raise SimulatorUnavailableError(
             f"AI2-THOR cannot render here: {why}; start an X server with GLX (e.g. "
@@ -266,7 +266,7 @@ def start_controller(
     if platform is not None:
         choice, why = resolve_platform(platform, settings.width, settings.height), ""
     else:
-        choice, why = platform_problems(settings.width, settings.height)
+        choice, why = choose_platform(settings.width, settings.height)
     if choice is not None:
         if choice.name == "CloudRendering":
             kwargs["platform"] = ai2thor.platform.CloudRendering
@@ -316,7 +316,7 @@ def probe(local_build: str | Path | None = None) -> tuple[bool, str]:
         exe = local_build_path(local_build)
     except SimulatorUnavailableError as exc:
         return False, exc.message
-    choice, why = platform_problems()
+    choice, why = choose_platform()
     if exe is not None:
         if choice is None:
             return False, f"local build {exe} found, but {why}"
