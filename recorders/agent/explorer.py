@@ -27,6 +27,7 @@ from recorders.agent.navigation import (
     nav_action,
     pitch_actions,
     planning_window,
+    rotation_actions,
 )
 from recorders.agent.planner import disc, frontier
 from recorders.protocol import World, WorldSettings
@@ -58,6 +59,9 @@ class ExplorerConfig:
     max_steps_per_goal: int = 40
     #: consecutive failed moves before the current goal is dropped
     max_failed_moves: int = 3
+    #: once no frontier is left, keep scanning from new spots (``scan_spacing_m`` apart) while
+    #: the step budget lasts: more views of surfaces and objects for the splat
+    revisit: bool = True
 
 
 class Explorer:
@@ -70,6 +74,8 @@ class Explorer:
         self._queue: deque[Action] = deque()
         self._goal: np.ndarray | None = None
         self._goal_cell: np.ndarray | None = None
+        self._face_xy: np.ndarray | None = None
+        self._goal_kind = "frontier"
         self._goal_steps = 0
         self._failed = 0
         self._tried: list[np.ndarray] = []
@@ -133,7 +139,7 @@ class Explorer:
             done = (
                 self._goal_steps >= self.config.max_steps_per_goal
                 or self._failed >= self.config.max_failed_moves
-                or not self._goal_still_useful()
+                or (self._goal_kind == "frontier" and not self._goal_still_useful())
             )
             if not done:
                 d = nav_action(self.map, pose, self._goal, self.settings, self.config.nav)
@@ -145,6 +151,15 @@ class Explorer:
                     if fix:  # walk with the camera tilted down to see obstacles ahead
                         return fix[0]
                     return d.action
+                if d.status == "arrived" and self._face_xy is not None:
+                    # face the frontier the goal was chosen for (moves may have been sideways)
+                    bearing = math.atan2(self._face_xy[1] - pose.y, self._face_xy[0] - pose.x)
+                    turn = rotation_actions(pose, bearing, self.settings.rotate_deg)
+                    self._drop_goal()
+                    if turn:
+                        self._queue.extend(turn[1:])
+                        return turn[0]
+                    continue
             self._drop_goal()
         return None
 
@@ -155,6 +170,7 @@ class Explorer:
             self._tried.append(self._goal_cell)
         self._goal = None
         self._goal_cell = None
+        self._face_xy = None
         self._goal_steps = 0
         self._failed = 0
 
@@ -173,36 +189,26 @@ class Explorer:
         return int(self._unknown(win).sum()) >= self.config.min_gain_cells
 
     def _choose_goal(self, pose: AgentPose) -> bool:
-        """Nearest (by travel time) free cell near a frontier with enough unseen cells around."""
+        """A frontier goal if one is left, else (``revisit``) a spot for another scan."""
         m, cfg = self.map, self.config
         win = planning_window(m, pose.xy, None, cfg.nav)
         off = np.array([win[0].start, win[1].start])
-        free = m.free[win]
-        fr = frontier(free, m.seen[win])
-        if not fr.any():
-            return False
-        near = ndimage.binary_dilation(fr, structure=disc(cfg.goal_near_frontier_m, m.resolution_m))
-        cand = near & free
-        k = disc(cfg.tried_radius_m, m.resolution_m)
-        for c in self._tried:
-            _stamp(cand, c - off, k, False)
-        if not cand.any():
-            return False
         here = np.zeros(m.shape, bool)
         hc = m.world_to_cell(pose.xy)
         here[hc[0], hc[1]] = True
         t, _, _ = goal_travel_time(m, here, pose.xy, cfg.nav, win)
-        # unseen cells in a square of side 2 * gain_radius around each cell
-        side = 2 * math.ceil(cfg.gain_radius_m / m.resolution_m) + 1
-        unknown = self._unknown(win).astype(np.float32)
-        gain = ndimage.uniform_filter(unknown, size=side, mode="constant") * side * side
-        ok = cand & np.isfinite(t) & (gain >= cfg.min_gain_cells)
-        cells = np.argwhere(ok)
-        if cells.size == 0:
+        free = m.free[win]
+        tried = np.zeros(free.shape, bool)
+        k = disc(cfg.tried_radius_m, m.resolution_m)
+        for c in self._tried:
+            _stamp(tried, c - off, k, True)
+        chosen = self._frontier_goal(win, t, free, tried)
+        kind = "frontier"
+        if chosen is None and cfg.revisit:
+            chosen, kind = self._view_goal(win, t, free, tried), "view"
+        if chosen is None:
             return False
-        # nearest first; among near-equal ones, the one with more unseen cells around it
-        cost = t[ok] - 0.002 * gain[ok]
-        best_local = cells[int(np.argmin(cost))]
+        best_local, face_local = chosen
         best = best_local + off
         goal = np.zeros(m.shape, bool)
         _stamp(goal, best, disc(0.2, m.resolution_m), True)
@@ -210,11 +216,64 @@ class Explorer:
         reach[win] = np.isfinite(t)
         self._goal = (goal & reach) | _single(m.shape, best)
         self._goal_cell = best
+        self._goal_kind = kind
+        self._face_xy = None if face_local is None else m.cell_to_world(face_local + off)
         self._goal_steps = 0
         self._failed = 0
         self.goals_chosen += 1
-        log.debug("goal %d at cell %s (%.2f m away)", self.goals_chosen, best, t[tuple(best_local)])
+        log.debug(
+            "%s goal %d at cell %s (%.2f m away)",
+            kind,
+            self.goals_chosen,
+            best,
+            t[tuple(best_local)],
+        )
         return True
+
+    def _frontier_goal(self, win, t, free, tried):
+        """Nearest (by travel time) free cell near a frontier with enough unseen cells around;
+        returns (goal cell, frontier cell to face) in window coordinates, or None."""
+        m, cfg = self.map, self.config
+        fr = frontier(free, m.seen[win])
+        if not fr.any():
+            return None
+        near = ndimage.binary_dilation(fr, structure=disc(cfg.goal_near_frontier_m, m.resolution_m))
+        cand = near & free & ~tried & np.isfinite(t)
+        if not cand.any():
+            return None
+        # unseen cells in a square of side 2 * gain_radius around each cell
+        side = 2 * math.ceil(cfg.gain_radius_m / m.resolution_m) + 1
+        unknown = self._unknown(win).astype(np.float32)
+        gain = ndimage.uniform_filter(unknown, size=side, mode="constant") * side * side
+        ok = cand & (gain >= cfg.min_gain_cells)
+        cells = np.argwhere(ok)
+        if cells.size == 0:
+            return None
+        # nearest first; among near-equal ones, the one with more unseen cells around it
+        cost = t[ok] - 0.002 * gain[ok]
+        best = cells[int(np.argmin(cost))]
+        fcells = np.argwhere(fr)
+        face = fcells[int(np.argmin(((fcells - best) ** 2).sum(axis=1)))]
+        return best, face
+
+    def _view_goal(self, win, t, free, tried):
+        """Nearest known-free cell at least ``scan_spacing_m`` from every earlier scan (more
+        viewpoints of what is already mapped: table tops, shelves, objects from other sides)."""
+        m, cfg = self.map, self.config
+        cand = free & ~tried & np.isfinite(t)
+        # keep clear of obstacles by more than the agent radius, so scans are not against a wall
+        cand &= ndimage.distance_transform_edt(~m.obstacle[win]) * m.resolution_m > 0.35
+        if not cand.any():
+            return None
+        cells = np.argwhere(cand)
+        xy = m.cell_to_world(cells + np.array([win[0].start, win[1].start]))
+        for sxy in self._scans:
+            keep = np.hypot(xy[:, 0] - sxy[0], xy[:, 1] - sxy[1]) >= cfg.scan_spacing_m
+            cells, xy = cells[keep], xy[keep]
+            if cells.size == 0:
+                return None
+        best = cells[int(np.argmin(t[cells[:, 0], cells[:, 1]]))]
+        return best, None
 
     # --- scans -----------------------------------------------------------------------------------
 

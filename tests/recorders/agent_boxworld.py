@@ -99,11 +99,16 @@ class BoxWorld:
         tmin = np.nanmax(np.minimum(t1, t2), axis=2)
         tmax = np.nanmin(np.maximum(t1, t2), axis=2)
         hit = (tmax >= np.maximum(tmin, 1e-6)) & (tmin > 1e-6)
-        t = np.where(hit, tmin, np.inf).min(axis=1)
+        t_all = np.where(hit, tmin, np.inf)
+        t = t_all.min(axis=1)
+        idx = t_all.argmin(axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
             tf = np.where(d[:, 2] < 0, -o[2] / d[:, 2], np.inf)  # floor z = 0
             tc = np.where(d[:, 2] > 0, (2.5 - o[2]) / d[:, 2], np.inf)  # ceiling
         depth = np.minimum(np.minimum(t, tf), tc).reshape(k.height, k.width)
+        # instance ids: furniture box i (after the 4 walls) -> i - 3; walls, floor, ceiling -> 0
+        on_box = (t <= np.minimum(tf, tc)) & np.isfinite(t) & (idx >= 4)
+        self._seg = np.where(on_box, idx - 3, 0).reshape(k.height, k.width).astype(np.int32)
         depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
         shade = np.clip(255 - depth * 30, 0, 255).astype(np.uint8)
         rgb = np.stack([shade, shade, shade], axis=-1)
@@ -152,13 +157,34 @@ class BoxWorld:
         return None
 
     def object_states(self) -> list[ObjectState]:
-        return []
+        """The furniture boxes as (static) ground-truth objects."""
+        out = []
+        for i, b in enumerate(self.boxes[4:], start=1):
+            lo, hi = np.array(b.lo), np.array(b.hi)
+            corners = np.array(
+                [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+            )
+            out.append(
+                ObjectState(
+                    f"box_{i}",
+                    "box",
+                    (lo + hi) / 2,
+                    np.array([1.0, 0, 0, 0]),
+                    corners,
+                    pickupable=False,
+                    openable=False,
+                )
+            )
+        return out
 
     def segmentation(self) -> np.ndarray | None:
-        return None
+        if not self.settings.with_segmentation:
+            return None
+        self.observe()
+        return self._seg
 
     def segmentation_names(self) -> dict[int, str]:
-        return {}
+        return {i: f"box_{i}" for i in range(1, len(self.boxes) - 3)}
 
     def close(self) -> None:
         pass

@@ -31,7 +31,6 @@ def _floor_coverage(w, m: OccupancyMap) -> float:
 def test_explorer_covers_the_room_without_bumping_into_things(rotate_deg):
     settings = WorldSettings(width=96, height=96, rotate_deg=rotate_deg)
     w, ex, res, log = _run(settings)
-    assert res.finished and res.steps < 250  # stops by itself once the room is covered
     assert _floor_coverage(w, ex.map) > 0.9
     failed_moves = [k for k, ok in log if not ok and k.value.startswith("move")]
     assert len(failed_moves) <= 2
@@ -39,6 +38,16 @@ def test_explorer_covers_the_room_without_bumping_into_things(rotate_deg):
     assert {ActionKind.LOOK_DOWN, ActionKind.LOOK_UP, ActionKind.MOVE_AHEAD} <= kinds
     # it went places: visited both ends of the room
     assert ex.goals_chosen >= 2
+
+
+def test_explorer_stops_by_itself_when_no_frontier_or_scan_spot_is_left():
+    w, ex, res, log = _run(WorldSettings(width=64, height=64), budget=1000)
+    assert res.finished and res.steps < 1000
+    # scans were spread over the room, at least scan_spacing_m apart
+    scans = np.array(ex._scans)
+    assert len(scans) >= 4
+    d = np.hypot(*(scans[:, None] - scans[None]).transpose(2, 0, 1))
+    assert d[np.triu_indices(len(scans), 1)].min() >= ex.config.scan_spacing_m - 1e-6
 
 
 def test_explorer_respects_the_step_budget():
