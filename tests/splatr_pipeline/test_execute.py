@@ -135,9 +135,12 @@ def test_wrong_pick_counts_as_newly_misplaced(world, episode):
     goal, start = _gt(ds, eid)
     e = energies(list(goal.values()), list(start.values()))
     still = next(o for o in start.values() if o.pickupable and e[o.name] == 0)
-    moved = next(o for o in start.values() if o.pickupable and e[o.name] > 0)
-    # a false match: the untouched object taken to where a moved object belongs
-    wrong = [_match(0, "move", _centre(still), _centre(goal[moved.name]))]
+    # a false match: the untouched object taken to another object's place, the one farthest
+    # from where it belongs (so that the drop's snap cannot return it to its own goal)
+    spots = [_centre(o) for o in list(goal.values()) + list(start.values()) if o.pickupable]
+    far = max(spots, key=lambda c: float(np.linalg.norm(np.subtract(c, _centre(still)))))
+    assert np.linalg.norm(np.subtract(far, _centre(still))) > 1.0
+    wrong = [_match(0, "move", _centre(still), far)]
     r = execute_episode(ds, eid, world, budget=EXEC_BUDGET, matches=wrong)
     assert r.outcomes[0]["picked"] and r.outcomes[0]["held_name"] == still.name
     assert r.newly_misplaced >= 1 and r.fixed_strict == 0.0
@@ -158,10 +161,10 @@ def test_budget_stops_execution(world, episode):
 
 
 def test_report_of_an_executed_episode_is_valid(world, episode, tmp_path):
+    from test_report import assert_valid_self_contained
+
     from splatr_pipeline.execute.run import execute_episode
     from splatr_pipeline.report.collect import write_report
-
-    from .test_report import assert_valid_self_contained
 
     ds, eid = episode
     execute_episode(
