@@ -84,7 +84,6 @@ class Ai2ThorWorld:
         self._stage: str | None = None
         self._goal_poses: dict[str, roomr.ObjectPose] = {}
         self._ids: dict[str, int] = {}
-        self._interactable_cache: dict[tuple, list[dict[str, Any]]] = {}
         self._actions: dict[ActionKind, Callable[[Action], StepResult]] = {
             ActionKind.MOVE_AHEAD: lambda a: self._simple("MoveAhead"),
             ActionKind.MOVE_BACK: lambda a: self._simple("MoveBack"),
@@ -294,14 +293,8 @@ class Ai2ThorWorld:
 
     def _interactable_poses(self, held: dict[str, Any], goal: roomr.ObjectPose) -> list[dict]:
         """Agent poses from which the held object, placed at its goal pose, is interactable
-        (``GetInteractablePoses``; cached per scene, type and goal position)."""
-        key = (
-            self._episode.scene if self._episode else "",
-            held["objectType"],
-            *(round(v, 2) for v in goal.position),
-        )
-        if key in self._interactable_cache:
-            return self._interactable_cache[key]
+        (``GetInteractablePoses``), computed afresh on every drop as the challenge does when
+        validating and testing (``force_cache_reset=True``)."""
         gp = {"x": goal.position[0], "y": goal.position[1], "z": goal.position[2]}
         gr = {"x": goal.rotation[0], "y": goal.rotation[1], "z": goal.rotation[2]}
         self._step(
@@ -316,7 +309,6 @@ class Ai2ThorWorld:
         event = self._step("GetInteractablePoses", objectId=held["objectId"])
         poses = list(event.metadata.get("actionReturn") or [])
         self._step("PickupObject", objectId=held["objectId"], forceAction=True)
-        self._interactable_cache[key] = poses
         return poses
 
     def _drop_with_snap(self, action: Action) -> StepResult:

@@ -298,3 +298,96 @@ def test_unshuffle_reset_sets_start_state_and_maps_actions(scripted):
     assert calls == [("Done", {})]
     world.close()
     assert fake.calls[-1][0] == "stop"
+
+
+class HoldingController(ScriptedController):
+    """The scripted stand-in, plus a hand: pickups fill it, teleports out of it and puts empty
+    it; ``GetInteractablePoses`` answers with ``interactable``."""
+
+    def __init__(self, metadata: dict, holdable: dict, interactable: list[dict]):
+        super().__init__(metadata)
+        self.holdable = holdable
+        self.interactable = interactable
+        self.held: str | None = None
+
+    def _event(self, action: str):
+        ev = super()._event(action)
+        if self.held is not None:
+            ev.metadata["inventoryObjects"] = [
+                {"objectId": self.held, "objectType": self.holdable["objectType"]}
+            ]
+        if action == "GetInteractablePoses":
+            ev.metadata["actionReturn"] = self.interactable
+        return ev
+
+    def step(self, action: str, **kwargs):
+        if action == "PickupObject":
+            self.held = self.holdable["objectId"]
+        elif (action == "TeleportObject" and "positions" in kwargs) or action == "PutObject":
+            self.held = None
+        return super().step(action, **kwargs)
+
+
+def _agent_pose(md: dict, **change) -> dict:
+    a = md["agent"]
+    pose = {
+        **a["position"],
+        "rotation": a["rotation"]["y"],
+        "standing": a["isStanding"],
+        "horizon": a["cameraHorizon"],
+    }
+    return {**pose, **change}
+
+
+def _holding_world(scripted, interactable):
+    world, fake, spec, ep, _ = scripted
+    mug = next(o for o in fake.metadata["objects"] if o["objectType"] == "Mug")
+    hand = HoldingController(fake.metadata, mug, interactable)
+    world = Ai2ThorWorld(WorldSettings(), controller=hand)
+    world.reset(spec, "unshuffle")
+    assert world.step(Action(ActionKind.PICKUP, x=0.5, y=0.5)).success
+    assert world.held_object == mug["name"]
+    hand.calls.clear()
+    return world, hand, ep, mug
+
+
+def test_snap_drop_at_a_snap_pose_teleports_to_the_goal(scripted):
+    md = scripted[1].metadata
+    world, hand, ep, mug = _holding_world(scripted, [_agent_pose(md, x=3.0), _agent_pose(md)])
+    r = world.step(Action(ActionKind.DROP))
+    assert r.success and world.held_object is None
+    names = [c[0] for c in hand.calls]
+    assert names[:4] == [
+        "MakeObjectBreakable",
+        "TeleportObject",
+        "GetInteractablePoses",
+        "PickupObject",
+    ]
+    snap = hand.calls[4]
+    assert snap[0] == "TeleportObject" and snap[1]["makeUnbreakable"]
+    goal = next(p for p in ep.target_poses if p.name == mug["name"])
+    assert snap[1]["rotation"] == {
+        "x": goal.rotation[0],
+        "y": goal.rotation[1],
+        "z": goal.rotation[2],
+    }
+    assert len(snap[1]["positions"]) == 27
+    assert snap[1]["positions"][0] == {
+        "x": goal.position[0],
+        "y": goal.position[1],
+        "z": goal.position[2],
+    }
+
+
+def test_snap_drop_elsewhere_puts_it_in_the_nearest_visible_receptacle(scripted):
+    md = scripted[1].metadata
+    world, hand, _, _ = _holding_world(scripted, [_agent_pose(md, rotation=180.0)])
+    r = world.step(Action(ActionKind.DROP))
+    assert not r.success and "put in" in r.message
+    put = [kw for name, kw in hand.calls if name == "PutObject"]
+    visible = sorted(
+        (o for o in md["objects"] if o["visible"] and o["receptacle"]),
+        key=lambda o: (o["distance"], o["objectId"]),
+    )
+    assert put[0]["objectId"] == visible[0]["objectId"]
+    assert not any(name == "TeleportObject" and "positions" in kw for name, kw in hand.calls)
