@@ -61,7 +61,13 @@ def run_features(ctx: Any) -> None:
     rec = ctx.episode.open_recording("unshuffle")
     goal = open_goal_views(ctx.input_dir("render"))
     frames = _frames(len(rec), len(goal), cfg.frame_stride)
-    profile = resolve_profile(cfg.profile, dino_model=cfg.dino_model, dino_path=cfg.dino_path)
+    # an explicit profile is taken as asked (each stage then fails on its own missing model);
+    # "auto" looks for every foundation model at its default place
+    profile = (
+        cfg.profile
+        if cfg.profile in ("foundation", "geometric")
+        else resolve_profile(cfg.profile, dino_model=cfg.dino_model, dino_path=cfg.dino_path)
+    )
     out = Path(ctx.out_dir)
     rows = []
     models: dict[str, Any] = {}

@@ -183,7 +183,7 @@ def write_synthetic_episode(
     from pathlib import Path
 
     from splatr_data.recording import RecordingWriter
-    from splatr_data.types import ObjectState, Observation
+    from splatr_data.types import Observation
     from splatr_pipeline.perception.goal_views import write_oracle_goal_views
 
     K = CameraIntrinsics.from_vertical_fov(size, size, 90.0)
@@ -201,20 +201,7 @@ def write_synthetic_episode(
     ) as w:
         for i, T in enumerate(poses):
             rgb, depth, inst = render(cur, K, T)
-            objects = None
-            if with_ground_truth:
-                objects = [
-                    ObjectState(
-                        b.name,
-                        b.name.rstrip("0123456789"),
-                        (np.add(b.lo, b.hi) / 2),
-                        np.array([1.0, 0, 0, 0]),
-                        _corners(b),
-                        b.movable,
-                        b.name == "cabinet_door",
-                    )
-                    for b in cur
-                ]
+            objects = [_state(b) for b in cur] if with_ground_truth else None
             w.append(
                 Observation(rgb, depth, K, T),
                 step=i,
@@ -226,7 +213,27 @@ def write_synthetic_episode(
             g_rgb.append(gr)
             g_depth.append(gd)
     write_oracle_goal_views(Path(render_dir), np.stack(g_rgb), np.stack(g_depth))
+    if with_ground_truth:
+        episode.write_ground_truth("goal", [_state(b) for b in goal])
+        episode.write_ground_truth("start", [_state(b) for b in cur])
     return changed
+
+
+def _state(b: Box):
+    from splatr_data.types import ObjectState
+
+    openable = b.name == "cabinet_door"
+    return ObjectState(
+        b.name,
+        b.name.rstrip("0123456789"),
+        np.add(b.lo, b.hi) / 2,
+        np.array([1.0, 0.0, 0.0, 0.0]),
+        _corners(b),
+        b.movable and not openable,
+        openable,
+        # the door slides out: openness = how far out, over its 0.12 m travel
+        openness=(b.lo[0] + 1.7) / 0.12 if openable else None,
+    )
 
 
 def _corners(b: Box) -> np.ndarray:

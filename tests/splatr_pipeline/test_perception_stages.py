@@ -135,25 +135,15 @@ def test_foundation_profile_runs_end_to_end_on_random_weights(geometric_run, tmp
         "nodes": NodesConfig(),
         "refine": RefineConfig(sam_variant="vit_b", sam_path=str(sam), allow_random_weights=True),
     }
-    # the default CLIP/SAM locations are empty: point the profile check at the test weights
-    import splatr_pipeline.perception.profiles as prof
-
-    real = prof.missing_foundation_weights
-    prof.missing_foundation_weights = lambda **kw: real(
-        **{**kw, "clip_path": str(clip), "sam_path": str(sam), "sam_variant": "vit_b"}
-    )
-    try:
-        dirs = stages.run_chain(ep, dirs_geo["render"], tmp_path / "work", cfgs)
-        meta = (dirs["features"] / "perception.json").read_text()
-        assert '"profile": "foundation"' in meta and '"random_weights": true' in meta
-        with np.load(dirs["features"] / "similarity.npz") as z:
-            assert z["similarity"].shape == (FRAMES, 16, 16)  # 160 px → 224 short side → 16²
-        read_table(dirs["match"] / "matches.parquet", MATCHES)  # schema holds
-        bad = {
-            **cfgs,
-            "features": dataclasses.replace(cfgs["features"], allow_random_weights=False),
-        }
-        with pytest.raises(ModelWeightsError, match="random test weights"):
-            stages.run_chain(ep, dirs_geo["render"], tmp_path / "work2", bad)
-    finally:
-        prof.missing_foundation_weights = real
+    dirs = stages.run_chain(ep, dirs_geo["render"], tmp_path / "work", cfgs)
+    meta = (dirs["features"] / "perception.json").read_text()
+    assert '"profile": "foundation"' in meta and '"random_weights": true' in meta
+    with np.load(dirs["features"] / "similarity.npz") as z:
+        assert z["similarity"].shape == (FRAMES, 16, 16)  # 160 px → 224 short side → 16²
+    read_table(dirs["match"] / "matches.parquet", MATCHES)  # schema holds
+    bad = {
+        **cfgs,
+        "features": dataclasses.replace(cfgs["features"], allow_random_weights=False),
+    }
+    with pytest.raises(ModelWeightsError, match="random test weights"):
+        stages.run_chain(ep, dirs_geo["render"], tmp_path / "work2", bad)
