@@ -163,12 +163,12 @@ def build_report(
     if ep.has_recording("unshuffle"):
         un = ep.open_recording("unshuffle")
         frames = _frames_to_show(regions, len(un), n_pairs)
-        blocks = []
+        figs = []
         for f in frames:
             obs = un.rgb(f)
-            figs = [Figure(obs, f"observed · frame {f}", 170)]
+            figs.append(Figure(obs, f"observed · frame {f}", 130))
             if views is not None and f < len(views):
-                figs.append(Figure(views.rgb(f), "goal render (splat)", 170))
+                figs.append(Figure(views.rgb(f), f"goal render (splat) · frame {f}", 130))
             overlay = draw.to_rgb(obs)
             n_reg = 0
             for r in regions or []:
@@ -180,13 +180,17 @@ def build_report(
                 col = (230, 25, 75) if r["side"] == "current" else (0, 130, 200)
                 overlay = draw.overlay_mask(overlay, m, col, 0.55)
                 n_reg += 1
-            figs.append(Figure(overlay, f"change mask · {n_reg} regions", 170))
-            blocks.append(ImageRow(figs))
+            figs.append(Figure(overlay, f"change mask · {n_reg} regions · frame {f}", 130))
         note = (
-            "Red: object present now (current side); blue: present in the goal (goal side). "
-            "Side from observed vs rendered depth."
+            "Per frame: the observation, the goal splat rendered at the same pose, and the change "
+            "mask. Red: object present now (current side); blue: present in the goal (goal "
+            "side); the side comes from observed vs rendered depth."
         )
-        rep.section("Goal renders beside observations, with change masks", Text(note), *blocks)
+        if regions is None:
+            note += " (No detect stage output yet: run `splatr process`.)"
+        rep.section(
+            "Goal renders beside observations, with change masks", Text(note), ImageRow(figs)
+        )
 
     # --- nodes and matches -------------------------------------------------------------------
     nodes = _rows(ep, "refine", "nodes.parquet", drop=("descriptor", "points")) or _rows(
