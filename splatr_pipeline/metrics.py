@@ -41,6 +41,10 @@ class EnergyConfig:
     13^3-point estimate). ``rotation`` picks the angle compared with ``same_pose_rotation_deg``:
     "official" (allenact's ``angle_between_rotations``: L1 norm of the rotation vector times
     180/(2 pi), half the true angle about a principal axis) or "geodesic" (the true angle).
+    Both are computed from the true relative rotation, so they hold in any frame. The official
+    code rebuilds rotations from Unity's Euler angles in scipy's "xyz" order rather than
+    Unity's z-x-y; the two agree for changes about the vertical axis of an upright object
+    (the common case) and can differ by up to a factor sqrt(2) for tilted objects.
     """
 
     iou_threshold: float = 0.5

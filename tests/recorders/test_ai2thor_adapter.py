@@ -220,3 +220,46 @@ def test_energy_of_a_broken_real_object(metadata):
         object_energy(adapter.object_state(mug), adapter.object_state(dict(mug, isBroken=True)))
         == 1.0
     )
+
+
+def _official_angle(a: dict, b: dict) -> float:
+    """The challenge's rotation measure, from its definition on Unity Euler angles."""
+    from scipy.spatial.transform import Rotation
+
+    ra = Rotation.from_euler("xyz", [a[k] for k in "xyz"], degrees=True)
+    rb = Rotation.from_euler("xyz", [b[k] for k in "xyz"], degrees=True)
+    return float(np.abs((ra * rb.inv()).as_rotvec()).sum() * 180 / (2 * math.pi))
+
+
+def test_rotation_measure_matches_the_challenges_for_yaw_changes(metadata):
+    rng = np.random.default_rng(5)
+    upright = [
+        o
+        for o in metadata["objects"]
+        if abs(math.sin(math.radians(o["rotation"]["x"]))) < 1e-3
+        and abs(math.sin(math.radians(o["rotation"]["z"]))) < 1e-3
+    ]
+    assert len(upright) >= 30
+    for o in upright:
+        turned = dict(o["rotation"], y=o["rotation"]["y"] + float(rng.uniform(-170, 170)))
+        ours = geometry.official_rotation_distance_deg(
+            adapter.object_state(o).rotation_wxyz,
+            adapter.object_state(dict(o, rotation=turned)).rotation_wxyz,
+        )
+        assert ours == pytest.approx(_official_angle(o["rotation"], turned), abs=0.05), o["name"]
+
+
+def test_exact_and_sampled_iou_agree_on_real_boxes(metadata):
+    rng = np.random.default_rng(11)
+    diffs = []
+    for s in _upright_pickupables(metadata):
+        for _ in range(3):
+            size = np.ptp(s.box_corners, axis=0)
+            c = _perturbed(
+                s, delta=rng.uniform(-0.5, 0.5, 3) * size, yaw_deg=float(rng.uniform(0, 90))
+            )
+            exact = geometry.iou_exact(s.box_corners, c.box_corners)
+            sampled = geometry.iou_sampled(s.box_corners, c.box_corners)
+            diffs.append(abs(exact - sampled))
+    assert len(diffs) >= 45
+    assert float(np.mean(diffs)) < 0.03 and float(np.max(diffs)) < 0.12
