@@ -195,19 +195,45 @@ def quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
     )
 
 
-def rotation_vector(R: np.ndarray) -> np.ndarray:
-    """Axis times angle (radians) of a rotation matrix."""
-    from scipy.spatial.transform import Rotation
+def quat_multiply_wxyz(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of quaternions (w, x, y, z): the rotation b, then a."""
+    w1, x1, y1, z1 = np.asarray(a, dtype=np.float64)
+    w2, x2, y2, z2 = np.asarray(b, dtype=np.float64)
+    return np.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )
 
-    return Rotation.from_matrix(np.asarray(R, dtype=np.float64)).as_rotvec()
+
+def quat_to_rotation_vector(q: np.ndarray) -> np.ndarray:
+    """Axis times angle (radians, angle in [0, pi]) of a quaternion (w, x, y, z)."""
+    q = np.asarray(q, dtype=np.float64)
+    n = float(np.linalg.norm(q))
+    if n < 1e-12:
+        raise GeometryError("zero quaternion")
+    q = q / n
+    if q[0] < 0:
+        q = -q
+    v = q[1:]
+    s = float(np.linalg.norm(v))
+    if s < 1e-12:
+        return 2.0 * v  # small-angle limit
+    return v / s * (2.0 * math.atan2(s, q[0]))
+
+
+def _relative_quat(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
+    """The quaternion of R_a R_b^T."""
+    qb = np.asarray(q_b, dtype=np.float64) * np.array([1.0, -1.0, -1.0, -1.0])
+    return quat_multiply_wxyz(np.asarray(q_a, dtype=np.float64), qb / np.linalg.norm(qb))
 
 
 def geodesic_angle_deg(q_a: np.ndarray, q_b: np.ndarray) -> float:
     """The angle (degrees, in [0, 180]) of the rotation taking orientation ``q_b`` to ``q_a``."""
-    qa = np.asarray(q_a, dtype=np.float64)
-    qb = np.asarray(q_b, dtype=np.float64)
-    dot = abs(float(np.dot(qa / np.linalg.norm(qa), qb / np.linalg.norm(qb))))
-    return math.degrees(2.0 * math.acos(min(1.0, dot)))
+    return math.degrees(float(np.linalg.norm(quat_to_rotation_vector(_relative_quat(q_a, q_b)))))
 
 
 def official_rotation_distance_deg(q_a: np.ndarray, q_b: np.ndarray) -> float:
@@ -215,5 +241,5 @@ def official_rotation_distance_deg(q_a: np.ndarray, q_b: np.ndarray) -> float:
     ``angle_between_rotations``): the L1 norm of the rotation vector of R_a R_b^T, times
     180 / (2 pi). About one principal axis this is half the true angle in degrees. The value
     is the same in Unity's frame and in splatr's (the frame change permutes the axes)."""
-    R = quat_wxyz_to_matrix(q_a) @ quat_wxyz_to_matrix(q_b).T
-    return float(np.abs(rotation_vector(R)).sum() * 180.0 / (2.0 * math.pi))
+    rel = quat_to_rotation_vector(_relative_quat(q_a, q_b))
+    return float(np.abs(rel).sum() * 180.0 / (2.0 * math.pi))

@@ -291,3 +291,19 @@ def test_degenerate_box_is_rejected():
     flat[:, :2] = np.random.default_rng(0).uniform(size=(8, 2))
     with pytest.raises(geometry.GeometryError):
         geometry.OrientedBox.from_corners(flat)
+
+
+def test_rotation_measures_against_scipy():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        a, b = (Rotation.random(random_state=int(rng.integers(1 << 30))) for _ in range(2))
+        qa, qb = np.roll(a.as_quat(), 1), np.roll(b.as_quat(), 1)  # xyzw -> wxyz
+        rel = (a * b.inv()).as_rotvec()
+        official = np.abs(rel).sum() * 180 / (2 * math.pi)
+        assert geometry.official_rotation_distance_deg(qa, qb) == pytest.approx(official, abs=1e-9)
+        assert geometry.geodesic_angle_deg(qa, qb) == pytest.approx(
+            math.degrees(np.linalg.norm(rel)), abs=1e-6
+        )
+        assert geometry.quat_wxyz_to_matrix(qa) == pytest.approx(a.as_matrix(), abs=1e-12)
