@@ -79,6 +79,6 @@ def probe() -> tuple[bool, str]:
 def rooms() -> list[RoomInfo]:
     """The rooms of the embedded world with their episode-id patterns."""
     return [
-        RoomInfo(name, layout.description, f"{name}__{{{'|'.join(SPLITS)}}}__<index>")
+        RoomInfo(name, layout.description, f"{name}__<{'|'.join(SPLITS)}>__<index>")
         for name, layout in LAYOUTS.items()
     ]

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .assets import CATALOG, asset_root, load_asset
+from .assets import CATALOG, asset_root, load_asset, small_texture
 from .layouts import LAYOUTS, Counter, Item, RoomLayout
 
 log = logging.getLogger(__name__)
@@ -128,7 +128,7 @@ def _material(spec: Any, name: str, texture_file: str, repeat: tuple[float, floa
     tex = spec.add_texture()
     tex.name = f"tex_{name}"
     tex.type = mujoco.mjtTexture.mjTEXTURE_2D
-    tex.file = str(asset_root() / "textures" / texture_file)
+    tex.file = str(small_texture(asset_root() / "textures" / texture_file))
     mat = spec.add_material()
     mat.name = name
     mat.texrepeat = list(repeat)
