@@ -480,7 +480,18 @@ def evaluate(
         for spec in specs:
             eid = spec.episode_id
             extra[eid] = {}
-            if not episode_complete(dataset, eid):
+            if episode_complete(dataset, eid):
+                recorded = dataset.episode(eid).spec.budget
+                if recorded != budget:
+                    log.warning(
+                        "%s was recorded with budget %s/%s; executing under %s/%s",
+                        eid,
+                        recorded.walkthrough,
+                        recorded.unshuffle,
+                        budget.walkthrough,
+                        budget.unshuffle,
+                    )
+            else:
                 if on_episode:
                     on_episode(eid, "record")
                 if world is None:
