@@ -53,6 +53,9 @@ def main() -> None:
     ap.add_argument("--episodes", default="livingroom__dev__0,kitchen__dev__0,study__dev__0")
     ap.add_argument("--budget", default="official", choices=["official", "splatr"])
     ap.add_argument("--segmentation", action="store_true")
+    ap.add_argument(
+        "--sync-io", action="store_true", help="write frames in the loop, not in a worker thread"
+    )
     ap.add_argument("--out", type=Path, default=None, help="dataset folder (default: temporary)")
     ap.add_argument(
         "--grid", type=Path, default=None, help="write a PNG grid of walkthrough frames"
@@ -90,7 +93,7 @@ def main() -> None:
             t = time.perf_counter()
             world.episode(spec)  # builds the room and generates the episode (not recording)
             build_s[spec.room] = time.perf_counter() - t
-        res = record_episode(world, spec, ds, overwrite=True)
+        res = record_episode(world, spec, ds, overwrite=True, background_io=not args.sync_io)
         tot = res.totals()
         rows.append(
             {
@@ -102,6 +105,7 @@ def main() -> None:
                 "frames_per_s": res.frames / res.wall_s,
                 "sim_s": tot["sim_s"],
                 "io_s": tot["io_s"],
+                "io_busy_s": tot["io_busy_s"],
                 "agent_s": tot["agent_s"],
                 "sim_share_of_sim_plus_io": tot["sim_s"] / (tot["sim_s"] + tot["io_s"]),
                 "shares_of_wall": {k: tot[k] / res.wall_s for k in ("sim_s", "io_s", "agent_s")},
@@ -115,6 +119,7 @@ def main() -> None:
     sim = sum(r["sim_s"] for r in rows)
     io = sum(r["io_s"] for r in rows)
     agent = sum(r["agent_s"] for r in rows)
+    io_busy = sum(r["io_busy_s"] for r in rows)
     print(
         json.dumps(
             {
@@ -125,6 +130,7 @@ def main() -> None:
                 "resolution": [s0.width, s0.height],
                 "budget": args.budget,
                 "segmentation": args.segmentation,
+                "background_io": not args.sync_io,
                 "episodes": len(rows),
                 "frames": frames,
                 "frames_per_s": frames / wall,
@@ -132,6 +138,7 @@ def main() -> None:
                 "median_episode_wall_s": statistics.median(r["wall_s"] for r in rows),
                 "sim_share_of_sim_plus_io": sim / (sim + io),
                 "shares_of_wall": {"sim": sim / wall, "io": io / wall, "agent": agent / wall},
+                "io_worker_busy_share_of_wall": io_busy / wall,
                 "room_build_and_episode_generation_s": build_s,
                 "per_episode": rows,
             },

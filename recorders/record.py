@@ -32,7 +32,9 @@ ProgressFn = Callable[[str, int, int], None]
 @dataclass
 class StageRecord:
     """What recording one stage took. Seconds of wall time; ``sim_s`` = reset, step, observe,
-    ground truth and segmentation; ``io_s`` = writing; ``agent_s`` = mapping and planning."""
+    ground truth and segmentation; ``io_s`` = time the loop spent writing or waiting for the
+    writer; ``io_busy_s`` = the writer's own time (in a worker thread with background IO);
+    ``agent_s`` = mapping and planning."""
 
     stage: str
     frames: int = 0
@@ -44,6 +46,7 @@ class StageRecord:
     seen_area_m2: float = 0.0
     sim_s: float = 0.0
     io_s: float = 0.0
+    io_busy_s: float = 0.0
     agent_s: float = 0.0
     wall_s: float = 0.0
     skipped: bool = False
@@ -65,7 +68,8 @@ class RecordResult:
 
     def totals(self) -> dict[str, float]:
         done = [s for s in self.stages.values() if not s.skipped]
-        return {k: sum(getattr(s, k) for s in done) for k in ("sim_s", "io_s", "agent_s", "wall_s")}
+        keys = ("sim_s", "io_s", "io_busy_s", "agent_s", "wall_s")
+        return {k: sum(getattr(s, k) for s in done) for k in keys}
 
     def to_dict(self) -> dict:
         return {
@@ -85,6 +89,56 @@ def episode_complete(dataset, episode_id: str) -> bool:
     return (ep.dir / "spec.json").is_file() and all(stage_complete(ep, s) for s in STAGES)
 
 
+class _BackgroundAppender:
+    """Feeds a RecordingWriter from a worker thread through a bounded queue, so that encoding
+    and writing frames overlaps the simulator (compression and file IO release the GIL).
+
+    At most ``max_pending`` frames wait in memory. The worker's first error is raised in the
+    caller at the next :meth:`append` or at :meth:`close`. ``busy_s`` is the worker's time.
+    The frames' arrays must not be changed after they are handed over (worlds return fresh
+    arrays per observation).
+    """
+
+    def __init__(self, writer, max_pending: int = 32):
+        import queue
+        import threading
+
+        self.writer = writer
+        self.busy_s = 0.0
+        self._q: queue.Queue = queue.Queue(maxsize=max_pending)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="recording-writer", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            item = self._q.get()
+            if item is None:
+                return
+            if self._error is not None:
+                continue
+            t = time.perf_counter()
+            try:
+                self.writer.append(item[0], **item[1])
+            except BaseException as exc:  # handed to the caller
+                self._error = exc
+            self.busy_s += time.perf_counter() - t
+
+    def append(self, obs, **kwargs) -> None:
+        if self._error is not None:
+            raise self._error
+        self._q.put((obs, kwargs))
+
+    def close(self) -> None:
+        self._q.put(None)
+        self._thread.join()
+        t = time.perf_counter()
+        self.writer.close()
+        self.busy_s += time.perf_counter() - t
+        if self._error is not None:
+            raise self._error
+
+
 def record_stage(
     world: World,
     spec: EpisodeSpec,
@@ -94,8 +148,13 @@ def record_stage(
     explorer_config: ExplorerConfig | None = None,
     progress: ProgressFn | None = None,
     flush_every: int = 16,
+    background_io: bool = True,
 ) -> StageRecord:
-    """Reset to ``stage``, explore within the stage's step budget and write the recording."""
+    """Reset to ``stage``, explore within the stage's step budget and write the recording.
+
+    With ``background_io`` frames are written by a worker thread (bounded queue); ``io_s`` is
+    then the time the loop waited for IO and ``io_busy_s`` the worker's own time.
+    """
     from splatr_data.recording import RecordingWriter
 
     budget = int(getattr(spec.budget, stage))
@@ -123,6 +182,7 @@ def record_stage(
         expected_frames=budget + 1,
         extra_meta={"episode_id": spec.episode_id, "world": world.name, "budget": budget},
     )
+    sink = _BackgroundAppender(writer) if background_io else writer
     rec.io_s += time.perf_counter() - t
 
     explorer = Explorer(world.settings, explorer_config)
@@ -132,7 +192,7 @@ def record_stage(
         step = 0
         while True:
             t = time.perf_counter()
-            writer.append(
+            sink.append(
                 obs,
                 step=step,
                 action=action,
@@ -162,11 +222,15 @@ def record_stage(
             step += 1
             rec.failed_actions += int(not result.success)
         t = time.perf_counter()
-        writer.close()
+        sink.close()
         rec.io_s += time.perf_counter() - t
     except BaseException:
-        writer.close()
+        try:
+            sink.close()
+        except BaseException:  # the first error is the one to report
+            log.debug("closing the recording after an error failed too", exc_info=True)
         raise
+    rec.io_busy_s = sink.busy_s if background_io else rec.io_s
     if explorer.map is not None and step >= budget:
         t = time.perf_counter()
         explorer.map.integrate(obs)  # the last frame, seen after the budget ran out
@@ -201,6 +265,7 @@ def record_episode(
     progress: ProgressFn | None = None,
     explorer_config: ExplorerConfig | None = None,
     stages: tuple[str, ...] = STAGES,
+    background_io: bool = True,
 ) -> RecordResult:
     """Record both stages of ``spec`` into ``dataset`` (a :class:`splatr_data.dataset.Dataset`).
 
@@ -216,7 +281,13 @@ def record_episode(
             res.stages[stage] = StageRecord(stage=stage, skipped=True)
             continue
         res.stages[stage] = record_stage(
-            world, spec, ep, stage, explorer_config=explorer_config, progress=progress
+            world,
+            spec,
+            ep,
+            stage,
+            explorer_config=explorer_config,
+            progress=progress,
+            background_io=background_io,
         )
     res.wall_s = time.perf_counter() - t0
     return res

@@ -176,8 +176,8 @@ class Explorer:
 
     def _unknown(self, win: tuple[slice, slice] | None = None) -> np.ndarray:
         win = win or (slice(0, self.map.shape[0]), slice(0, self.map.shape[1]))
-        seen = self.map.seen[win]
-        return ~(ndimage.binary_closing(seen, iterations=2) | self.map.free[win])
+        seen = self.map.seen_in(win)
+        return ~(ndimage.binary_closing(seen, iterations=2) | self.map.free_in(win))
 
     def _goal_still_useful(self) -> bool:
         c = self._goal_cell
@@ -197,7 +197,7 @@ class Explorer:
         hc = m.world_to_cell(pose.xy)
         here[hc[0], hc[1]] = True
         t, _, _ = goal_travel_time(m, here, pose.xy, cfg.nav, win)
-        free = m.free[win]
+        free = m.free_in(win)
         tried = np.zeros(free.shape, bool)
         k = disc(cfg.tried_radius_m, m.resolution_m)
         for c in self._tried:
@@ -234,7 +234,7 @@ class Explorer:
         """Nearest (by travel time) free cell near a frontier with enough unseen cells around;
         returns (goal cell, frontier cell to face) in window coordinates, or None."""
         m, cfg = self.map, self.config
-        fr = frontier(free, m.seen[win])
+        fr = frontier(free, m.seen_in(win))
         if not fr.any():
             return None
         near = ndimage.binary_dilation(fr, structure=disc(cfg.goal_near_frontier_m, m.resolution_m))
@@ -262,7 +262,7 @@ class Explorer:
         m, cfg = self.map, self.config
         cand = free & ~tried & np.isfinite(t)
         # keep clear of obstacles by more than the agent radius, so scans are not against a wall
-        cand &= ndimage.distance_transform_edt(~m.obstacle[win]) * m.resolution_m > 0.35
+        cand &= ndimage.distance_transform_edt(~m.obstacle_in(win)) * m.resolution_m > 0.35
         if not cand.any():
             return None
         cells = np.argwhere(cand)

@@ -10,6 +10,7 @@ camera pose), never simulator ground truth.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from dataclasses import dataclass
@@ -40,7 +41,7 @@ class MapConfig:
     above_camera_m: float = 0.15
     max_depth_m: float = 8.0
     #: back-project every n-th pixel in each direction
-    pixel_stride: int = 2
+    pixel_stride: int = 1
     #: obstacle points a cell needs before it counts as an obstacle
     obstacle_min_hits: int = 1
     #: floor height in the world frame; None = estimate it from the first views
@@ -72,6 +73,16 @@ def pose_from_T(T_world_cam: np.ndarray) -> AgentPose:
     return AgentPose(float(T[0, 3]), float(T[1, 3]), float(T[2, 3]), heading, pitch)
 
 
+@functools.lru_cache(maxsize=8)
+def _pixel_rays(h: int, w: int, stride: int, K: tuple[float, ...]) -> np.ndarray:
+    """Camera-frame rays [h', w', 3] with unit z for every ``stride``-th pixel centre."""
+    fx, fy, cx, cy = K
+    v, u = np.mgrid[0:h:stride, 0:w:stride]
+    rays = np.stack([(u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, np.ones(u.shape)], axis=-1)
+    rays.setflags(write=False)
+    return rays
+
+
 def backproject_depth(
     depth_m: np.ndarray,
     K: np.ndarray,
@@ -84,16 +95,14 @@ def backproject_depth(
 
     Pixel centres are at ``u + 0.5``; depth is metres along the optical axis.
     """
-    d = np.asarray(depth_m, dtype=np.float64)[::stride, ::stride]
-    h, w = d.shape
-    v, u = np.mgrid[0:h, 0:w]
-    u = u * stride + 0.5
-    v = v * stride + 0.5
+    depth = np.asarray(depth_m)
+    h, w = depth.shape
+    rays = _pixel_rays(
+        h, w, stride, (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
+    )
+    d = depth[::stride, ::stride].astype(np.float64)
     ok = np.isfinite(d) & (d > 0) & (d <= max_depth_m)
-    z = d[ok]
-    x = (u[ok] - K[0, 2]) / K[0, 0] * z
-    y = (v[ok] - K[1, 2]) / K[1, 1] * z
-    pts_cam = np.stack([x, y, z], axis=1)
+    pts_cam = rays[ok] * d[ok][:, None]
     T = np.asarray(T_world_cam, dtype=np.float64)
     return pts_cam @ T[:3, :3].T + T[:3, 3]
 
@@ -141,6 +150,9 @@ class OccupancyMap:
         self.seen_hits = np.zeros(self.shape, np.uint16)
         self.collision = np.zeros(self.shape, bool)
         self.frames_integrated = 0
+        #: bounding box [lo, hi) of cells with points, (iy, ix); None while empty
+        self.seen_lo: np.ndarray | None = None
+        self.seen_hi: np.ndarray | None = None
 
     @classmethod
     def centred_on(cls, xy: np.ndarray, config: MapConfig | None = None) -> OccupancyMap:
@@ -189,6 +201,31 @@ class OccupancyMap:
         """Cells any depth point fell in (explored)."""
         return self.seen_hits > 0
 
+    def obstacle_in(self, win: tuple[slice, slice]) -> np.ndarray:
+        """:attr:`obstacle` of a window of the grid (cheaper than slicing the full layer)."""
+        return (self.obstacle_hits[win] >= self.config.obstacle_min_hits) | self.collision[win]
+
+    def free_in(self, win: tuple[slice, slice]) -> np.ndarray:
+        return (self.free_hits[win] > 0) & ~self.obstacle_in(win)
+
+    def seen_in(self, win: tuple[slice, slice]) -> np.ndarray:
+        return self.seen_hits[win] > 0
+
+    def recompute_bbox(self) -> None:
+        """Recompute the bounding box of seen cells (after editing the layers directly)."""
+        ys, xs = np.nonzero(self.seen_hits)
+        if ys.size:
+            self.seen_lo = np.array([ys.min(), xs.min()])
+            self.seen_hi = np.array([ys.max() + 1, xs.max() + 1])
+        else:
+            self.seen_lo = self.seen_hi = None
+
+    def seen_bbox(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """[lo, hi) cell bounds (iy, ix) of everything seen, None while nothing is."""
+        if self.seen_lo is None and self.seen_hits.any():
+            self.recompute_bbox()
+        return None if self.seen_lo is None else (self.seen_lo, self.seen_hi)
+
     # --- updates --------------------------------------------------------------------------------
 
     def integrate(self, obs: Observation) -> bool:
@@ -210,22 +247,38 @@ class OccupancyMap:
         if self.camera_height_m is None:
             self.camera_height_m = cam_z - self.floor_z
         h = pts[:, 2] - self.floor_z
-        cells = self.world_to_cell(pts[:, :2])
-        ok = self.inside(cells)
-        cells, h = cells[ok], h[ok]
+        res = self.resolution_m
+        ix = np.floor((pts[:, 0] - self.origin_xy[0]) / res).astype(np.int64)
+        iy = np.floor((pts[:, 1] - self.origin_xy[1]) / res).astype(np.int64)
+        ok = (ix >= 0) & (ix < self.shape[1]) & (iy >= 0) & (iy < self.shape[0])
+        if not ok.all():
+            ix, iy, h = ix[ok], iy[ok], h[ok]
+        if ix.size == 0:
+            self.frames_integrated += 1
+            return True
         top = self.camera_height_m + cfg.above_camera_m
         floor = np.abs(h) <= cfg.floor_tol_m
         obst = (h >= cfg.obstacle_min_m) & (h <= top)
-        flat = cells[:, 0] * self.shape[1] + cells[:, 1]
-        n = self.shape[0] * self.shape[1]
+        # count per cell inside the points' bounding box only (the grid is much larger)
+        lo = np.array([iy.min(), ix.min()])
+        hi = np.array([iy.max() + 1, ix.max() + 1])
+        bw = int(hi[1] - lo[1])
+        local = (iy - lo[0]) * bw + (ix - lo[1])
+        nb = int(hi[0] - lo[0]) * bw
+        box = (slice(int(lo[0]), int(hi[0])), slice(int(lo[1]), int(hi[1])))
+        cap = np.iinfo(np.uint16).max
         for layer, sel in (
-            (self.seen_hits, slice(None)),
+            (self.seen_hits, None),
             (self.free_hits, floor),
             (self.obstacle_hits, obst),
         ):
-            add = np.bincount(flat[sel], minlength=n).reshape(self.shape)
-            np.minimum(layer.astype(np.int64) + add, np.iinfo(np.uint16).max, out=add)
-            layer[...] = add
+            idx = local if sel is None else local[sel]
+            if idx.size == 0:
+                continue
+            add = np.bincount(idx, minlength=nb).reshape(hi[0] - lo[0], bw)
+            layer[box] = np.minimum(layer[box] + add, cap).astype(np.uint16)
+        self.seen_lo = lo if self.seen_lo is None else np.minimum(self.seen_lo, lo)
+        self.seen_hi = hi if self.seen_hi is None else np.maximum(self.seen_hi, hi)
         self.frames_integrated += 1
         return True
 
@@ -309,6 +362,7 @@ class OccupancyMap:
                 m.obstacle_hits[...] = z["obstacle_hits"]
                 m.seen_hits[...] = z["seen_hits"]
                 m.collision[...] = z["collision"]
+                m.recompute_bbox()
         except (KeyError, ValueError, zipfile.BadZipFile, OSError) as exc:
             raise CorruptFileError(f"not a splatr exploration map ({exc})", path) from exc
         return m

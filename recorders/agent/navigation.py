@@ -68,10 +68,14 @@ class NavDecision:
 
 
 def _window(m: OccupancyMap, extra_cells: np.ndarray, margin_m: float) -> tuple[slice, slice]:
-    seen = m.seen_hits > 0
-    ys, xs = np.nonzero(seen)
-    pts_y = np.concatenate([ys, extra_cells[:, 0]])
-    pts_x = np.concatenate([xs, extra_cells[:, 1]])
+    pts = [extra_cells]
+    bbox = m.seen_bbox()
+    if bbox is not None:
+        pts += [bbox[0][None], bbox[1][None] - 1]
+    if m.collision.any():
+        pts.append(np.argwhere(m.collision))
+    allp = np.concatenate(pts)
+    pts_y, pts_x = allp[:, 0], allp[:, 1]
     pad = math.ceil(margin_m / m.resolution_m)
     y0 = max(int(pts_y.min()) - pad, 0)
     y1 = min(int(pts_y.max()) + pad + 1, m.shape[0])
@@ -89,7 +93,7 @@ def blocked_mask(
     """Obstacles inflated by the agent radius, except the inflated ring around where the agent
     stands (it is there, so it fits). Cropped to ``window`` if given (else the full grid)."""
     win = window or (slice(0, m.shape[0]), slice(0, m.shape[1]))
-    obstacle = m.obstacle[win]
+    obstacle = m.obstacle_in(win)
     blocked = inflate(obstacle, config.agent_radius_m, m.resolution_m)
     c = m.world_to_cell(agent_xy) - np.array([win[0].start, win[1].start])
     k = disc(0.12, m.resolution_m)
@@ -150,7 +154,7 @@ def nav_action(
         return NavDecision("unreachable")
     if f0 <= 0.0:
         return NavDecision("arrived", time_to_goal_m=0.0)
-    known_free = m.free[win]
+    known_free = m.free_in(win)
     step = settings.grid_m
 
     def move_value(angle_deg: float, known_only: bool) -> float:
