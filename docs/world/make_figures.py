@@ -18,24 +18,26 @@ TILE = 224
 
 
 def _views(world, n: int = 3) -> list[np.ndarray]:
-    """Agent views from free spots looking at the room's surfaces (furniture with objects)."""
+    """Agent views of the room's surfaces: for each, the free grid spot whose view shows most
+    object pixels (segmentation is used to pick the figure's views only)."""
+    names = world.segmentation_names()
+    objects = {i for i, nm in names.items() if nm in world.room.object_index}
     out = []
     for s in world.room.surfaces[:n]:
         c = (s.lo + s.hi) / 2
-        best = None
-        for k in range(36):
-            a = 2 * math.pi * k / 36
-            for dist in (1.2, 1.6, 2.0):
+        best, best_score = None, -1
+        for k in range(16):
+            a = 2 * math.pi * k / 16
+            for dist in (1.0, 1.4, 1.8):
                 x, y = c[0] + dist * math.cos(a), c[1] + dist * math.sin(a)
-                if world.is_free(x, y):
-                    best = (x, y, math.degrees(math.atan2(c[1] - y, c[0] - x)))
-                    break
-            if best:
-                break
-        if best is None:
-            continue
-        world.set_agent_pose(best[0], best[1], best[2], -30.0)
-        out.append(world.observe().rgb)
+                if not world.is_free(x, y):
+                    continue
+                world.set_agent_pose(x, y, math.degrees(math.atan2(c[1] - y, c[0] - x)), -30.0)
+                score = int(np.isin(world.segmentation(), list(objects)).sum())
+                if score > best_score:
+                    best, best_score = world.observe().rgb, score
+        if best is not None:
+            out.append(best)
     return out
 
 

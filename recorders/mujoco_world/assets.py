@@ -81,9 +81,6 @@ class Asset:
 
 CATALOG: dict[str, Asset] = {
     # furniture
-    "coffee_table_seats": Asset(
-        "scenes/coffee_table_seats/coffee_table_seats.xml", "Sofa", "furniture"
-    ),
     "living_room_table": Asset(
         "scenes/living_room_table/living_room_table.xml", "Table", "furniture"
     ),

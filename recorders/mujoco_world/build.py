@@ -395,18 +395,21 @@ def _tables(layout: RoomLayout, m: Any, parks: dict[str, np.ndarray]) -> BuiltRo
     static_body = np.zeros(m.nbody, bool)
     static_body[0] = True
     static_body[furniture_bodies] = True
-    # agent footprints: static colliding geoms in the agent's height band
+    # agent footprints: the whole xy box of each furniture item (visual geoms too: some assets
+    # have no collision proxies for their shelves or backs) and of each counter
     rects = []
-    for g in range(m.ngeom):
-        b = m.geom_bodyid[g]
-        nm = m.geom(g).name
-        if not static_body[b] or nm in ("floor", "ceiling", "park_shelf") or nm.startswith("wall_"):
-            continue
-        pts = _geom_world_corners(m, d, g)
+    for item in layout.items:
+        bodies = set(prefixed(f"{item.name}/"))
+        pts = np.concatenate(
+            [_geom_world_corners(m, d, g) for g in range(m.ngeom) if m.geom_bodyid[g] in bodies]
+        )
+        pts = pts[(pts[:, 2] > -0.5)]
         lo, hi = pts.min(0), pts.max(0)
-        if hi[2] < 0.05 or lo[2] > 1.9:
-            continue
-        rects.append((lo[0], lo[1], hi[0], hi[1]))
+        if hi[2] >= 0.05 and lo[2] <= 1.9:
+            rects.append((lo[0], lo[1], hi[0], hi[1]))
+    for c in layout.counters:
+        half = np.array(c.size[:2]) / 2
+        rects.append((c.xy[0] - half[0], c.xy[1] - half[1], c.xy[0] + half[0], c.xy[1] + half[1]))
     surfaces: list[Surface] = []
     for item in layout.items:
         if not item.surface:

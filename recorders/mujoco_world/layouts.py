@@ -19,7 +19,7 @@ class Item:
     xy: tuple[float, float]
     yaw_deg: float = 0.0
     z: float = 0.0
-    #: objects may be placed on its top
+    #: objects may be placed on its top (the shelf's boards have no collision proxies: not one)
     surface: bool = True
     #: extra surface levels (heights, m, of free space just above a board), e.g. shelf boards
     levels: tuple[float, ...] = ()
@@ -54,15 +54,24 @@ class RoomLayout:
 LAYOUTS: dict[str, RoomLayout] = {
     "livingroom": RoomLayout(
         name="livingroom",
-        description="living room 6 x 5 m: four seats, oval table, book shelf, "
+        description="living room 6 x 5 m: oval table, low marble table, sideboard, book shelf, "
         "two 3-drawer dressers, plant, lamp; 18 objects",
         size=(6.0, 5.0),
         floor_texture="seamless_wood_planks_floor.png",
         wall_texture="cream-plaster.png",
+        counters=(
+            Counter(
+                "sideboard",
+                (3.7, 0.26),
+                (2.0, 0.5, 0.75),
+                "martin_novak_wood_table.png",
+                "dark_floor_texture.png",
+            ),
+        ),
         items=(
-            Item("coffee_table_seats", "seats", (2.7, 2.3)),
             Item("living_room_table", "oval_table", (3.2, 4.35)),
-            Item("book_shelf", "book_shelf", (0.3, 3.4), yaw_deg=90.0, levels=(0.55, 0.95, 1.35)),
+            Item("short_coffee_table", "low_table", (2.8, 2.3), yaw_deg=90.0),
+            Item("book_shelf", "book_shelf", (0.3, 3.4), yaw_deg=90.0, surface=False),
             Item("wooden_cabinet", "dresser_wood", (5.62, 2.2), yaw_deg=-90.0),
             Item("white_cabinet", "dresser_white", (1.2, 0.34), yaw_deg=180.0),
             Item("plant", "plant", (5.4, 4.4), surface=False),
@@ -136,7 +145,7 @@ LAYOUTS: dict[str, RoomLayout] = {
         wall_texture="gray_plaster.png",
         items=(
             Item("desk", "desk", (0.85, 2.3)),
-            Item("book_shelf", "book_shelf", (3.0, 4.2), levels=(0.55, 0.95, 1.35)),
+            Item("book_shelf", "book_shelf", (3.0, 4.2), surface=False),
             Item("short_coffee_table", "low_table", (3.0, 1.9)),
             Item("yellow_cabinet", "dresser_yellow", (4.62, 1.1), yaw_deg=-90.0),
             Item("wooden_cabinet", "dresser_wood", (4.62, 2.6), yaw_deg=-90.0),

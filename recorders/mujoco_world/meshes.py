@@ -26,7 +26,7 @@ from splatr_data.errors import CorruptFileError
 log = logging.getLogger(__name__)
 
 #: bump when the simplification changes (invalidates the cache)
-SIMPLIFY_VERSION = 1
+SIMPLIFY_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -115,13 +115,14 @@ def simplify(mesh: MeshData, max_vert: int) -> MeshData:
     if mesh.nvert <= max_vert:
         return mesh
     extent = float(np.linalg.norm(mesh.vert.max(0) - mesh.vert.min(0)))
-    voxel = extent / 120.0
+    voxel, uv_cell = extent / 120.0, 1.0 / 64
     out = mesh
-    for _ in range(12):
-        out = cluster_simplify(mesh, voxel)
+    for _ in range(14):
+        out = cluster_simplify(mesh, voxel, uv_cell)
         if out.nvert <= max_vert and out.face.shape[0] >= 4:
             break
         voxel *= 1.35
+        uv_cell = min(uv_cell * 1.2, 1.0 / 8)
     return out
 
 
