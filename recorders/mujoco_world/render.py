@@ -7,9 +7,19 @@ come out of OpenGL bottom-up and are flipped to row 0 = top.
 
 from __future__ import annotations
 
+import weakref
 from typing import Any
 
 import numpy as np
+
+
+def _free(ctx: Any, gl: Any) -> None:
+    """Release GL resources (also at interpreter exit: OSMesa prints a traceback otherwise)."""
+    try:
+        gl.make_current()
+        ctx.free()
+    finally:
+        gl.free()
 
 
 class OffscreenRenderer:
@@ -26,6 +36,7 @@ class OffscreenRenderer:
         self._gl.make_current()
         self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        self._finalizer = weakref.finalize(self, _free, self._ctx, self._gl)
         self._scene = mujoco.MjvScene(model, maxgeom=4000)
         self._opt = mujoco.MjvOption()
         self._pert = mujoco.MjvPerturb()
@@ -122,9 +133,4 @@ class OffscreenRenderer:
         return lut[segid]
 
     def close(self) -> None:
-        if self._ctx is not None:
-            self._ctx.free()
-            self._ctx = None
-        if self._gl is not None:
-            self._gl.free()
-            self._gl = None
+        self._finalizer()
