@@ -74,13 +74,14 @@ def pose_from_T(T_world_cam: np.ndarray) -> AgentPose:
 
 
 @functools.lru_cache(maxsize=8)
-def _pixel_rays(h: int, w: int, stride: int, K: tuple[float, ...]) -> np.ndarray:
-    """Camera-frame rays [h', w', 3] with unit z for every ``stride``-th pixel centre."""
+def _pixel_rays(h: int, w: int, stride: int, K: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame ray slopes of every ``stride``-th pixel centre: x/z [1, w'] and y/z [h', 1]."""
     fx, fy, cx, cy = K
-    v, u = np.mgrid[0:h:stride, 0:w:stride]
-    rays = np.stack([(u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, np.ones(u.shape)], axis=-1)
-    rays.setflags(write=False)
-    return rays
+    rx = ((np.arange(0, w, stride) + 0.5 - cx) / fx).astype(np.float32)[None, :]
+    ry = ((np.arange(0, h, stride) + 0.5 - cy) / fy).astype(np.float32)[:, None]
+    rx.setflags(write=False)
+    ry.setflags(write=False)
+    return rx, ry
 
 
 def backproject_depth(
@@ -91,20 +92,27 @@ def backproject_depth(
     stride: int = 1,
     max_depth_m: float = np.inf,
 ) -> np.ndarray:
-    """World points [N, 3] of the valid depth pixels (depth > 0, finite, <= ``max_depth_m``).
+    """World points [N, 3] (float32) of the valid depth pixels (depth > 0, finite,
+    <= ``max_depth_m``), in row-major pixel order.
 
-    Pixel centres are at ``u + 0.5``; depth is metres along the optical axis.
+    Pixel centres are at ``u + 0.5``; depth is metres along the optical axis. A world coordinate
+    is ``d * (R[i,0] x/z + R[i,1] y/z + R[i,2]) + t[i]``, computed per image row and column.
     """
     depth = np.asarray(depth_m)
     h, w = depth.shape
-    rays = _pixel_rays(
+    rx, ry = _pixel_rays(
         h, w, stride, (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
     )
-    d = depth[::stride, ::stride].astype(np.float64)
+    d = depth[::stride, ::stride].astype(np.float32, copy=False)
     ok = np.isfinite(d) & (d > 0) & (d <= max_depth_m)
-    pts_cam = rays[ok] * d[ok][:, None]
+    dv = d[ok]
     T = np.asarray(T_world_cam, dtype=np.float64)
-    return pts_cam @ T[:3, :3].T + T[:3, 3]
+    out = np.empty((dv.size, 3), np.float32)
+    for i in range(3):
+        R = T[i, :3].astype(np.float32)
+        coef = (R[0] * rx + R[1] * ry) + R[2]
+        out[:, i] = dv * coef[ok] + np.float32(T[i, 3])
+    return out
 
 
 def estimate_floor_z(z_world: np.ndarray, camera_z: float, *, bin_m: float = 0.02) -> float | None:

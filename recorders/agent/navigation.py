@@ -72,8 +72,7 @@ def _window(m: OccupancyMap, extra_cells: np.ndarray, margin_m: float) -> tuple[
     bbox = m.seen_bbox()
     if bbox is not None:
         pts += [bbox[0][None], bbox[1][None] - 1]
-    if m.collision.any():
-        pts.append(np.argwhere(m.collision))
+    pts.append(_mask_corners(m.collision))
     allp = np.concatenate(pts)
     pts_y, pts_x = allp[:, 0], allp[:, 1]
     pad = math.ceil(margin_m / m.resolution_m)
@@ -111,8 +110,18 @@ def planning_window(
 ) -> tuple[slice, slice]:
     """Seen cells, goal cells and the agent, plus ``config.margin_m``."""
     ac = m.world_to_cell(agent_xy)[None]
-    gc = np.argwhere(goal) if goal is not None else np.zeros((0, 2), np.int64)
-    return _window(m, np.concatenate([gc, ac]), config.margin_m)
+    return _window(m, np.concatenate([_mask_corners(goal), ac]), config.margin_m)
+
+
+def _mask_corners(mask: np.ndarray | None) -> np.ndarray:
+    """The two corner cells [2, 2] of a mask's bounding box (none if the mask is empty)."""
+    if mask is None:
+        return np.zeros((0, 2), np.int64)
+    rows = np.flatnonzero(mask.any(axis=1))
+    if rows.size == 0:
+        return np.zeros((0, 2), np.int64)
+    cols = np.flatnonzero(mask[rows[0] : rows[-1] + 1].any(axis=0))
+    return np.array([[rows[0], cols[0]], [rows[-1], cols[-1]]], np.int64)
 
 
 def goal_travel_time(
@@ -226,7 +235,7 @@ def project_point(obs: Observation, point_world: np.ndarray) -> tuple[float, flo
     K = obs.intrinsics
     u = K.fx * p[0] / p[2] + K.cx
     v = K.fy * p[1] / p[2] + K.cy
-    return u / K.width, v / K.height, float(p[2])
+    return float(u / K.width), float(v / K.height), float(p[2])
 
 
 @dataclass
@@ -339,7 +348,7 @@ class Navigator:
         pr = project_point(self.observation, point_world)
         if pr is None or not (0.0 <= pr[0] <= 1.0 and 0.0 <= pr[1] <= 1.0):
             return None
-        return pr[0], pr[1]
+        return float(pr[0]), float(pr[1])
 
     def in_view(
         self, point_world: np.ndarray, *, margin: float = 0.05, occlusion_tol_m: float = 0.25
