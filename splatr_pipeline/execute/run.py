@@ -23,7 +23,7 @@ import numpy as np
 
 from recorders.protocol import World
 from splatr_data.dataset import Dataset, EpisodeStore
-from splatr_data.errors import NotFoundError
+from splatr_data.errors import NotFoundError, WorldError
 from splatr_data.io import atomic_write_json
 from splatr_data.types import Action, EpisodeSpec, ObjectState, Observation, StepBudget, StepResult
 from splatr_pipeline.execute.agent import MatchOutcome, Rearranger, StepRecord
@@ -107,6 +107,20 @@ def execute_matches(
     return outcomes, agent.records, stopped
 
 
+def check_start_state(recorded: list[ObjectState], now: list[ObjectState], episode_id: str) -> None:
+    """The world must reproduce the recorded unshuffle start (same world version and episode
+    generator); otherwise scoring against the recorded ground truth would be meaningless."""
+    from splatr_pipeline.metrics import energies
+
+    differ = [n for n, e in energies(recorded, now).items() if e > 0]
+    if differ:
+        raise WorldError(
+            f"{episode_id}: the world's unshuffle start differs from the recorded one for "
+            f"{', '.join(differ[:5])}{' …' if len(differ) > 5 else ''}; the episode was "
+            "recorded with another world or generator version: record it again"
+        )
+
+
 def score(
     goal: list[ObjectState], start: list[ObjectState], end: list[ObjectState], episode_id: str
 ):
@@ -178,6 +192,7 @@ def execute_episode(
     start = ep.read_ground_truth("start")
 
     obs0 = world.reset(spec, "unshuffle")
+    check_start_state(start, world.object_states(), episode_id)
     results_dir = ep.results_dir
     results_dir.mkdir(parents=True, exist_ok=True)
     images: dict[str, np.ndarray] = {}
