@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
 
 SPLITS = ("dev", "test")
 MAX_INDEX = 100_000
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 _ID = re.compile(r"^([a-z0-9]+)__([a-z]+)__(\d+)$")
 _RANGE = re.compile(r"^([a-z0-9]+)__([a-z]+)__(\d+)-(\d+)$")
 
@@ -110,16 +110,14 @@ def _place_all(
     names: list[str],
     surface_of: dict[str, int],
     forbid: dict[str, int] | None = None,
+    reserved: list[tuple[np.ndarray, float]] | None = None,
 ) -> dict[str, int]:
-    """Place ``names`` on random surfaces (never ``forbid[name]``); others stay where they are."""
+    """Place ``names`` on random surfaces (never ``forbid[name]``), clear of the other objects
+    and of the ``reserved`` footprints; the others stay where they are."""
     placed = [
-        (
-            d.xpos[room.objects[room.object_index[n]].body].copy(),
-            float(np.linalg.norm(room.objects[room.object_index[n]].box_half[:2])),
-        )
-        for n in surface_of
-        if n not in names
+        footprint(d, room.objects[room.object_index[n]]) for n in surface_of if n not in names
     ]
+    placed += list(reserved or [])
     for n in names:
         park(d, room.objects[room.object_index[n]])
     out = {}
@@ -150,13 +148,23 @@ def _settled_ok(room: BuiltRoom, d: Any, before: dict[str, np.ndarray]) -> list[
     return bad
 
 
-def _place_and_settle(room, d, rng, names, surface_of, forbid=None) -> dict[str, int]:
+def footprint(d: Any, info: Any) -> tuple[np.ndarray, float]:
+    """(box-bottom centre xyz, xy radius) of an object where it is now."""
+    c = object_corners(d, info)
+    centre = c.mean(0)
+    centre[2] = c[:, 2].min()
+    return centre, float(np.linalg.norm(info.box_half[:2]))
+
+
+def _place_and_settle(
+    room, d, rng, names, surface_of, forbid=None, reserved=None
+) -> dict[str, int]:
     import mujoco
 
     todo = list(names)
     result: dict[str, int] = {}
     for _ in range(6):
-        got = _place_all(room, d, rng, todo, {**surface_of, **result}, forbid)
+        got = _place_all(room, d, rng, todo, {**surface_of, **result}, forbid, reserved)
         result.update(got)
         mujoco.mj_forward(room.model, d)
         before = {n: d.xpos[room.objects[room.object_index[n]].body].copy() for n in result}
@@ -213,6 +221,8 @@ def generate(
     goal_surface = _place_and_settle(room, d, rng, names, {})
     goal_qpos = d.qpos.copy()
     goal_corners = {o.name: object_corners(d, o) for o in room.objects}
+    # moved objects never land on any object's goal spot: every misplacement stays fixable
+    goal_spots = [footprint(d, o) for o in room.objects]
     start = agent_start(room, free, rng, grid_m, rotate_deg)
 
     for attempt in range(20):
@@ -243,7 +253,9 @@ def generate(
         mujoco.mj_forward(m, d)
         try:
             others = {n: goal_surface[n] for n in names if n not in movers}
-            moved = _place_and_settle(room, d, sub, movers, others, forbid=goal_surface)
+            moved = _place_and_settle(
+                room, d, sub, movers, others, forbid=goal_surface, reserved=goal_spots
+            )
         except RuntimeError:
             continue
         # validate: movers IoU < 0.5; the rest unchanged (< 1 cm); openness changes > 0.2

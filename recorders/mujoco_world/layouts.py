@@ -80,7 +80,7 @@ LAYOUTS: dict[str, RoomLayout] = {
         objects=(
             "black_book",
             "yellow_book",
-            "red_yellow_book",
+            "yellow_moka_pot",
             "porcelain_mug",
             "red_mug",
             "white_yellow_mug",
@@ -154,7 +154,7 @@ LAYOUTS: dict[str, RoomLayout] = {
         objects=(
             "black_book",
             "yellow_book",
-            "red_yellow_book",
+            "white_bowl",
             "desk_caddy",
             "libero_mug",
             "porcelain_mug",

@@ -291,3 +291,49 @@ def test_episode_ids_and_ranges():
     assert len({s.seed for s in specs}) == 3
     assert episode_spec("kitchen__test__3").seed == specs[0].seed
     assert episode_spec("kitchen__dev__3").seed != specs[0].seed
+
+
+def _moved_object(world, spec) -> str:
+    return next(c.name for c in world.episode(spec).changes if c.kind == "move")
+
+
+def test_unshuffle_pickup_and_snap_drop_at_the_goal_fixes_the_object(world):
+    from recorders.mujoco_world.sim import box_iou
+
+    spec = next(
+        s
+        for s in (episode_spec(f"tiny__dev__{i}") for i in range(20))
+        if any(c.kind == "move" for c in world.episode(s).changes)
+    )
+    world.reset(spec, "walkthrough")
+    name = _moved_object(world, spec)
+    goal = _state_by_name(world)[name]
+    world.reset(spec, "unshuffle")
+    start = _state_by_name(world)[name]
+    assert box_iou(goal.box_corners, start.box_corners) < 0.5
+    _face(world, start.box_corners.mean(0), dist=0.9)
+    x, y = _pixel_of(world, name)
+    assert world.step(Action(ActionKind.PICKUP, x=x, y=y)).success
+    # away from the goal (not in view): a drop falls in front of the agent, no snap
+    _face(world, goal.box_corners.mean(0), dist=0.9)
+    x0, y0, yaw, pitch = world.agent_pose
+    world.set_agent_pose(x0, y0, yaw + 180.0, pitch)
+    before = world._data.qpos.copy()
+    r = world.step(Action(ActionKind.DROP))
+    if r.success:
+        assert "snap" not in r.message
+        dropped = _state_by_name(world)[name]
+        assert box_iou(goal.box_corners, dropped.box_corners) < 0.5
+        assert np.hypot(*(dropped.position[:2] - np.array([x0, y0]))) < 1.0
+        _face(world, dropped.box_corners.mean(0), dist=0.5)  # maybe on the floor: come close
+        x, y = _pixel_of(world, name)
+        assert world.step(Action(ActionKind.PICKUP, x=x, y=y)).success
+    else:  # nothing to drop onto there: the world is unchanged and the object still held
+        np.testing.assert_array_equal(world._data.qpos, before)
+    assert world.held_object == name
+    _face(world, goal.box_corners.mean(0), dist=0.9)
+    r = world.step(Action(ActionKind.DROP))
+    assert r.success and "snap" in r.message, r.message
+    fixed = _state_by_name(world)[name]
+    assert box_iou(goal.box_corners, fixed.box_corners) > 0.9
+    np.testing.assert_allclose(fixed.position, goal.position, atol=0.01)
