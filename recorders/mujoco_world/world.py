@@ -320,19 +320,40 @@ class MujocoWorld:
 
     # --- agent geometry ------------------------------------------------------------------
 
-    def is_free(self, x: float, y: float) -> bool:
-        """Whether the agent's body (a disc of AGENT_RADIUS_M) fits at (x, y)."""
+    def _open_footprints(self) -> np.ndarray:
+        """xy boxes [K, 4] of opened drawers/doors (they stick out of their furniture)."""
+        rects = []
+        for o in self.room.openables:
+            if o.openness_of(float(self._data.qpos[o.qpos_adr])) > 0.05:
+                c = object_corners(self._data, o)
+                if c[:, 2].max() >= 0.05 and c[:, 2].min() <= 1.9:
+                    rects.append((*c[:, :2].min(0), *c[:, :2].max(0)))
+        return np.array(rects, float).reshape(-1, 4)
+
+    def _blocking(self, x: float, y: float, rects: np.ndarray) -> np.ndarray:
+        """Which of ``rects`` the agent's disc at (x, y) overlaps."""
+        r = AGENT_RADIUS_M
+        dx = np.maximum(np.maximum(rects[:, 0] - x, 0.0), x - rects[:, 2])
+        dy = np.maximum(np.maximum(rects[:, 1] - y, 0.0), y - rects[:, 3])
+        return dx * dx + dy * dy <= r * r
+
+    def is_free(self, x: float, y: float, *, ignore_open: np.ndarray | None = None) -> bool:
+        """Whether the agent's body (a disc of AGENT_RADIUS_M) fits at (x, y): inside the walls,
+        clear of furniture and of opened drawers/doors (``ignore_open`` masks some of those)."""
         room = self.room
         W, D = room.layout.size
         r = AGENT_RADIUS_M
         if not (r <= x <= W - r and r <= y <= D - r):
             return False
-        f = room.footprints
-        if f.size == 0:
-            return True
-        dx = np.maximum(np.maximum(f[:, 0] - x, 0.0), x - f[:, 2])
-        dy = np.maximum(np.maximum(f[:, 1] - y, 0.0), y - f[:, 3])
-        return bool(np.all(dx * dx + dy * dy > r * r))
+        if room.footprints.size and self._blocking(x, y, room.footprints).any():
+            return False
+        opened = self._open_footprints()
+        if opened.size:
+            hit = self._blocking(x, y, opened)
+            if ignore_open is not None:
+                hit &= ~ignore_open
+            return not bool(hit.any())
+        return True
 
     def _pixel_point(
         self, ax: float | None, ay: float | None
@@ -389,8 +410,12 @@ class MujocoWorld:
         }[action.kind]
         h = math.radians(yaw + offset)
         step = self.settings.grid_m
+        # an opened drawer the agent already stands in (it opened it) does not trap it
+        opened = self._open_footprints()
+        inside = self._blocking(x, y, opened) if opened.size else None
         for t in (0.25, 0.5, 0.75, 1.0):
-            if not self.is_free(x + t * step * math.cos(h), y + t * step * math.sin(h)):
+            px, py = x + t * step * math.cos(h), y + t * step * math.sin(h)
+            if not self.is_free(px, py, ignore_open=inside):
                 return StepResult(False, f"{action.kind.value} blocked by furniture or a wall")
         nx = round((x + step * math.cos(h)) / 1e-6) * 1e-6
         ny = round((y + step * math.sin(h)) / 1e-6) * 1e-6

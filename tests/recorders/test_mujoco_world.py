@@ -337,3 +337,20 @@ def test_unshuffle_pickup_and_snap_drop_at_the_goal_fixes_the_object(world):
     fixed = _state_by_name(world)[name]
     assert box_iou(goal.box_corners, fixed.box_corners) > 0.9
     np.testing.assert_allclose(fixed.position, goal.position, atol=0.01)
+
+
+def test_an_open_drawer_blocks_the_way_but_never_traps_the_agent(walk):
+    name = "dresser_wood/top_level"
+    drawer = _state_by_name(walk)[name]
+    _face(walk, drawer.box_corners.mean(0), dist=0.75)
+    x, y = _pixel_of(walk, name)
+    assert walk.step(Action(ActionKind.OPEN, x=x, y=y, openness=1.0)).success
+    opened = _state_by_name(walk)[name].box_corners
+    cx, cy = opened[:, :2].mean(0)
+    front = opened[:, 1].min()  # the dresser faces -y; the open drawer sticks out below
+    assert not walk.is_free(cx, front - 0.1)
+    # the agent may stand where the drawer now is (it opened it) and still walks away
+    x0, y0 = walk.agent_pose[:2]
+    for _ in range(4):
+        walk.step(Action(ActionKind.MOVE_BACK))
+    assert np.hypot(walk.agent_pose[0] - x0, walk.agent_pose[1] - y0) > 0.2
