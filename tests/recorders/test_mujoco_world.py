@@ -354,3 +354,26 @@ def test_an_open_drawer_blocks_the_way_but_never_traps_the_agent(walk):
     for _ in range(4):
         walk.step(Action(ActionKind.MOVE_BACK))
     assert np.hypot(walk.agent_pose[0] - x0, walk.agent_pose[1] - y0) > 0.2
+
+
+def test_same_id_is_identical_across_processes(world):
+    """A fresh process (its own model build, GL context, caches) gives the same bytes."""
+    import hashlib
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = (
+        "import hashlib\n"
+        "from recorders.mujoco_world import MujocoWorld, episode_spec\n"
+        "w = MujocoWorld(); o = w.reset(episode_spec('tiny__dev__7'), 'unshuffle')\n"
+        "print(*(hashlib.sha256(a.tobytes()).hexdigest() for a in (w._data.qpos, o.rgb, o.depth_m)))\n"
+    )
+    repo = Path(__file__).resolve().parents[2]
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=repo, timeout=300
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    o = world.reset(episode_spec("tiny__dev__7"), "unshuffle")
+    here = [hashlib.sha256(a.tobytes()).hexdigest() for a in (world._data.qpos, o.rgb, o.depth_m)]
+    assert out.stdout.split()[-3:] == here
