@@ -41,7 +41,8 @@ class ExplorerConfig:
     """Exploration settings. Lengths in metres, pitches in degrees (positive = looking down)."""
 
     map: MapConfig = field(default_factory=MapConfig)
-    nav: NavConfig = field(default_factory=NavConfig)
+    #: exploring walks facing where it goes (views of new things, not of the wall alongside)
+    nav: NavConfig = field(default_factory=lambda: NavConfig(allow_strafe=False))
     #: pitch while walking
     walk_pitch_deg: float = 30.0
     #: pitches of the 360-degree scans, in order

@@ -47,7 +47,9 @@ class NavConfig:
     unknown_speed: float = 0.5
     #: a move must shorten the travel time by this much to count as progress
     min_progress_m: float = 0.05
-    #: move sideways / back only onto floor already seen free (the camera cannot see there)
+    #: move sideways / back without turning (saves steps; the camera does not see where it goes)
+    allow_strafe: bool = True
+    #: move sideways / back only onto floor already seen free
     strafe_known_only: bool = True
     #: planning window: seen cells and goals plus this margin
     margin_m: float = 1.5
@@ -178,6 +180,8 @@ def nav_action(
 
     direct = {
         kind: move_value(angle, known_only=config.strafe_known_only and angle != 0.0)
+        if config.allow_strafe or angle == 0.0
+        else math.inf
         for kind, angle in MOVES.items()
     }
     ahead = direct[ActionKind.MOVE_AHEAD]

@@ -59,3 +59,20 @@ def test_explore_then_navigate_to_each_object_and_pick_it_up(world, tmp_path):
         r = world.step(Action(ActionKind.PICKUP, x=x, y=y))
         assert r.success, r.message
         assert world.held_object == o.name
+
+
+def test_exploration_is_deterministic_in_the_world(world):
+    from recorders.mujoco_world import episode_spec
+
+    spec = episode_spec("tiny__dev__1")
+    runs = []
+    for _ in range(2):
+        obs = world.reset(spec, "unshuffle")
+        log = []
+        ex, _ = explore(
+            world, 60, obs=obs, on_step=lambda o, a, r, log=log: log.append((a, r.success))
+        )
+        runs.append((log, ex.map.seen_hits.copy(), world.observe().T_world_cam.copy()))
+    assert runs[0][0] == runs[1][0]
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    np.testing.assert_array_equal(runs[0][2], runs[1][2])
