@@ -32,7 +32,7 @@ from ..protocol import WorldSettings
 from . import gl
 from .assets import asset_root
 from .build import VIS_GROUPS_AGENT, VIS_GROUPS_TOP, BuiltRoom, build_room
-from .episodes import GeneratedEpisode, generate
+from .episodes import GENERATOR_VERSION, GeneratedEpisode, generate
 from .layouts import LAYOUTS
 from .sim import object_corners, park, quat_to_mat, set_free_pose, settle, support_below
 
@@ -46,6 +46,7 @@ PITCH_MAX_DEG = 30.0
 DROP_AHEAD_M = 0.45
 
 _rooms: dict[str, BuiltRoom] = {}
+_episodes: dict[tuple, GeneratedEpisode] = {}
 _rooms_lock = threading.Lock()
 
 
@@ -88,7 +89,6 @@ class MujocoWorld:
         self._renderer: Any = None
         self.spec: EpisodeSpec | None = None
         self.stage: str | None = None
-        self._episodes: dict[str, GeneratedEpisode] = {}
         self._pose = (0.0, 0.0, 0.0, 0.0)  # x, y, yaw_deg, pitch_deg
         self._held: int | None = None
         self._held_quat: np.ndarray | None = None
@@ -124,18 +124,33 @@ class MujocoWorld:
         self._invalidate()
 
     def episode(self, spec: EpisodeSpec) -> GeneratedEpisode:
-        """The generated goal/unshuffle states of ``spec`` (cached per world)."""
-        if spec.episode_id not in self._episodes:
+        """The generated goal/unshuffle states of ``spec`` (cached per process).
+
+        Generation runs on scratch data: the world's current state is left alone.
+        """
+        key = (
+            spec.episode_id,
+            spec.seed,
+            self.settings.grid_m,
+            self.settings.rotate_deg,
+            GENERATOR_VERSION,
+        )
+        with _rooms_lock:
+            ep = _episodes.get(key)
+        if ep is None:
             self._use_room(spec.room)
-            self._episodes[spec.episode_id] = generate(
+            scratch = self._mj.MjData(self.room.model)
+            ep = generate(
                 self.room,
-                self._data,
+                scratch,
                 spec,
-                self.is_free,
+                lambda x, y: self.is_free(x, y, data=scratch),
                 self.settings.grid_m,
                 self.settings.rotate_deg,
             )
-        return self._episodes[spec.episode_id]
+            with _rooms_lock:
+                _episodes[key] = ep
+        return ep
 
     def reset(self, spec: EpisodeSpec, stage: str) -> Observation:
         """Put the room in the episode's ``walkthrough`` (goal) or ``unshuffle`` state."""
@@ -320,12 +335,13 @@ class MujocoWorld:
 
     # --- agent geometry ------------------------------------------------------------------
 
-    def _open_footprints(self) -> np.ndarray:
+    def _open_footprints(self, data: Any = None) -> np.ndarray:
         """xy boxes [K, 4] of opened drawers/doors (they stick out of their furniture)."""
+        d = self._data if data is None else data
         rects = []
         for o in self.room.openables:
-            if o.openness_of(float(self._data.qpos[o.qpos_adr])) > 0.05:
-                c = object_corners(self._data, o)
+            if o.openness_of(float(d.qpos[o.qpos_adr])) > 0.05:
+                c = object_corners(d, o)
                 if c[:, 2].max() >= 0.05 and c[:, 2].min() <= 1.9:
                     rects.append((*c[:, :2].min(0), *c[:, :2].max(0)))
         return np.array(rects, float).reshape(-1, 4)
@@ -337,7 +353,9 @@ class MujocoWorld:
         dy = np.maximum(np.maximum(rects[:, 1] - y, 0.0), y - rects[:, 3])
         return dx * dx + dy * dy <= r * r
 
-    def is_free(self, x: float, y: float, *, ignore_open: np.ndarray | None = None) -> bool:
+    def is_free(
+        self, x: float, y: float, *, ignore_open: np.ndarray | None = None, data: Any = None
+    ) -> bool:
         """Whether the agent's body (a disc of AGENT_RADIUS_M) fits at (x, y): inside the walls,
         clear of furniture and of opened drawers/doors (``ignore_open`` masks some of those)."""
         room = self.room
@@ -347,7 +365,7 @@ class MujocoWorld:
             return False
         if room.footprints.size and self._blocking(x, y, room.footprints).any():
             return False
-        opened = self._open_footprints()
+        opened = self._open_footprints(data)
         if opened.size:
             hit = self._blocking(x, y, opened)
             if ignore_open is not None:

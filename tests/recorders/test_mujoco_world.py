@@ -234,11 +234,24 @@ def test_episode_changes_follow_the_roomr_rules(world):
 
 
 def test_same_id_gives_identical_states_and_frames(world):
+    import mujoco
+
     from recorders.mujoco_world import MujocoWorld
+    from recorders.mujoco_world.episodes import generate
 
     spec = episode_spec("tiny__dev__5")
     a = world.reset(spec, "unshuffle")
     qa = world._data.qpos.copy()
+    # regenerate from scratch twice (not from the cache): identical states
+    eps = [
+        generate(
+            world.room, mujoco.MjData(world.room.model), spec, lambda x, y: world.is_free(x, y)
+        )
+        for _ in range(2)
+    ]
+    for ep in eps:
+        np.testing.assert_array_equal(ep.goal_qpos, world.episode(spec).goal_qpos)
+        np.testing.assert_array_equal(ep.start_qpos, qa)
     other = MujocoWorld(WorldSettings())
     try:
         b = other.reset(spec, "unshuffle")
@@ -248,8 +261,14 @@ def test_same_id_gives_identical_states_and_frames(world):
         np.testing.assert_array_equal(a.T_world_cam, b.T_world_cam)
     finally:
         other.close()
-    c = world.reset(episode_spec("tiny__dev__6"), "unshuffle")
-    assert not np.array_equal(world._data.qpos, qa) or not np.array_equal(c.rgb, a.rgb)
+    world.reset(episode_spec("tiny__dev__6"), "unshuffle")
+    assert not np.array_equal(world._data.qpos, qa)
+
+
+def test_generating_an_episode_leaves_the_current_state_alone(walk):
+    before = walk._data.qpos.copy()
+    walk.episode(episode_spec("tiny__dev__11"))
+    np.testing.assert_array_equal(walk._data.qpos, before)
 
 
 def test_failed_action_leaves_world_unchanged(walk):
