@@ -84,9 +84,16 @@ def stage_complete(episode, stage: str) -> bool:
     return episode.has_recording(stage) and (episode.recording_dir(stage) / MAP_FILENAME).is_file()
 
 
-def episode_complete(dataset, episode_id: str) -> bool:
-    ep = dataset.episode(episode_id)
-    return (ep.dir / "spec.json").is_file() and all(stage_complete(ep, s) for s in STAGES)
+def episode_complete(dataset, episode: EpisodeSpec | str) -> bool:
+    """Both stages complete; given a spec, the stored spec must also equal it (same budget,
+    camera, seed), else the episode counts as not recorded (and recording it again says why)."""
+    eid = episode.episode_id if isinstance(episode, EpisodeSpec) else episode
+    ep = dataset.episode(eid)
+    if not (ep.dir / "spec.json").is_file():
+        return False
+    if isinstance(episode, EpisodeSpec) and ep.spec != episode:
+        return False
+    return all(stage_complete(ep, s) for s in STAGES)
 
 
 class _BackgroundAppender:

@@ -12,6 +12,8 @@ import math
 import numpy as np
 from scipy import ndimage
 
+from splatr_data.errors import ConfigError
+
 
 def inflate(obstacle: np.ndarray, radius_m: float, resolution_m: float) -> np.ndarray:
     """Cells whose centre is within ``radius_m`` of an obstacle cell's centre."""
@@ -33,7 +35,12 @@ def travel_time(
     Cells that are not traversable, or cannot reach a goal, get ``inf``. ``speed`` (same shape,
     > 0) slows travel through some cells, e.g. unknown ones. Goal cells get 0.
     """
-    import skfmm
+    try:
+        import skfmm
+    except ImportError:
+        raise ConfigError(
+            "the exploring agent plans with scikit-fmm; install it with: pip install scikit-fmm"
+        ) from None
 
     traversable = np.asarray(traversable, bool)
     goal = np.asarray(goal, bool) & traversable

@@ -66,7 +66,7 @@ def record(
     entry = get_world(world_name)
     specs = resolve_episodes(world_name, episodes, StepBudget.named(budget))
     ds = Dataset.open_or_create(out)
-    todo = [s for s in specs if overwrite or not episode_complete(ds, s.episode_id)]
+    todo = [s for s in specs if overwrite or not episode_complete(ds, s)]
     skipped = len(specs) - len(todo)
     if skipped:
         click.echo(f"{skipped} of {len(specs)} episodes already recorded; skipping them", err=True)

@@ -126,16 +126,9 @@ def test_map_file_round_trip_and_errors(tmp_path):
     np.testing.assert_allclose(back.origin_xy, m.origin_xy)
     assert back.resolution_m == m.resolution_m and back.floor_z == m.floor_z
     assert back.config == m.config
-    with np.load(p) as z:  # documented keys for other tools
-        assert {"grid_free", "grid_obstacle", "grid_seen", "origin_xy", "resolution_m"} <= set(
-            z.files
-        ) or {
-            "free",
-            "obstacle",
-            "seen",
-            "origin_xy",
-            "resolution_m",
-        } <= set(z.files)
+    with np.load(p) as z:  # the documented keys other tools read
+        assert {"free", "obstacle", "seen", "origin_xy", "resolution_m", "floor_z"} <= set(z.files)
+        np.testing.assert_array_equal(z["obstacle"], m.obstacle)
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip")
     with pytest.raises(CorruptFileError):

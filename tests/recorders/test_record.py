@@ -10,6 +10,7 @@ from recorders.agent import MAP_FILENAME, OccupancyMap
 from recorders.protocol import WorldSettings
 from recorders.record import episode_complete, record_episode
 from splatr_data.dataset import Dataset
+from splatr_data.errors import OverwriteError
 from splatr_data.ground_truth import GroundTruthReader
 from splatr_data.types import STAGES, EpisodeSpec, StepBudget
 from splatr_data.verify import verify_dataset
@@ -67,7 +68,11 @@ def test_record_is_deterministic_and_resumes(tmp_path):
         r2 = ds2.episode(spec.episode_id).open_recording(stage)
         assert r1.actions() == r2.actions()
         np.testing.assert_array_equal(r1.poses(), r2.poses())
-    assert episode_complete(ds1, spec.episode_id)
+    assert episode_complete(ds1, spec.episode_id) and episode_complete(ds1, spec)
+    other = EpisodeSpec(**{**spec.__dict__, "budget": StepBudget(25, 20)})
+    assert not episode_complete(ds1, other)  # asked with another budget: not this recording
+    with pytest.raises(OverwriteError):
+        record_episode(living_room(WorldSettings(width=64, height=64)), other, ds1)
     # resume: a complete episode is skipped; a stage whose map is missing is recorded again
     again = record_episode(living_room(WorldSettings(width=64, height=64)), spec, ds1)
     assert again.skipped and again.frames == 0
