@@ -130,10 +130,55 @@ def score_episode(ep, dirs: dict[str, Path]) -> dict:
         and hit.get(m["current_node_id"]) == hit.get(m["goal_node_id"])
         for m in matches
     )
+    # per object: visibility (to tell missed-but-visible from never-seen) and what was found
+    rec = ep.open_recording("unshuffle")
+    K, poses = rec.intrinsics, rec.poses()
+    objects = []
+    for g, s in changed:
+        cur_px = 0
+        if s.name in names:
+            cur_px = max(int((gt.segmentation(i) == names[s.name]).sum()) for i in range(len(rec)))
+        goal_frames = _goal_visible_frames(g, K, poses)
+        found = {n["side"] for n in nodes if hit[n["node_id"]] == s.name}
+        objects.append(
+            {
+                "name": s.name,
+                "category": s.category,
+                "openable": bool(s.openable),
+                "displacement_m": round(
+                    float(np.linalg.norm(np.subtract(s.position, g.position))), 3
+                ),
+                "max_visible_px_current": cur_px,
+                "goal_centre_in_view_frames": goal_frames,
+                "found_current": "current" in found,
+                "found_goal": "goal" in found,
+                "matched": s.name in correct,
+            }
+        )
+    vis_c = [o for o in objects if o["max_visible_px_current"] >= 20]
+    vis_g = [o for o in objects if o["goal_centre_in_view_frames"] > 0]
+    res["recall_current_visible"] = (
+        sum(o["found_current"] for o in vis_c) / len(vis_c) if vis_c else None
+    )
+    res["recall_goal_visible"] = sum(o["found_goal"] for o in vis_g) / len(vis_g) if vis_g else None
+    res["objects"] = objects
     res["matches"] = len(matches)
     res["match_accuracy"] = n_correct / len(matches) if matches else None
     res["objects_matched"] = len(correct) / len(changed) if changed else None
     return res
+
+
+def _goal_visible_frames(g, K, poses) -> int:
+    """Unshuffle frames whose view frustum holds the object's goal-state centre (no occlusion
+    test: the goal state is not rendered here)."""
+    from splatr_pipeline.perception.geometry import project
+
+    n = 0
+    for T in poses:
+        uv, z = project(np.asarray(g.position)[None], K, T)
+        u, v = uv[0]
+        n += bool(0.3 < z[0] < 6 and 0 <= u < K.width and 0 <= v < K.height)
+    return n
 
 
 # --- goal views --------------------------------------------------------------------------------
@@ -204,13 +249,34 @@ def foundation_configs(args, weights: Path) -> dict:
     }
 
 
+def apply_overrides(configs: dict, sets: list[str]) -> dict:
+    """``stage.field=value`` overrides (value parsed as JSON, else kept as a string)."""
+    import dataclasses
+
+    from splatr_pipeline.perception.config import CONFIGS
+
+    out = dict(configs)
+    for item in sets:
+        key, _, raw = item.partition("=")
+        stage, _, field = key.partition(".")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        if isinstance(value, list):
+            value = tuple(value)
+        base = out.get(stage) or CONFIGS[stage]()
+        out[stage] = dataclasses.replace(base, **{field: value})
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--profile", choices=["geometric", "foundation"], default="geometric")
     ap.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
     ap.add_argument("--dataset", type=Path)
     ap.add_argument("--episodes", default="", help="comma-separated ids (default: all)")
-    ap.add_argument("--goal-views", choices=["render", "oracle"], default="render")
+    ap.add_argument("--goal-views", choices=["render", "oracle", "points"], default="render")
     ap.add_argument("--synthetic", type=int, default=0, help="N episodes of the analytic box room")
     ap.add_argument("--random-weights", action="store_true", help="foundation: timing only")
     ap.add_argument("--dino", choices=["base", "small", "tiny"], default="base")
@@ -220,6 +286,13 @@ def main() -> None:
     )
     ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="STAGE.FIELD=VALUE",
+        help="config override, e.g. detect.geo_depth_abs_m=0.02 (repeatable)",
+    )
     args = ap.parse_args()
 
     if args.profile == "foundation" and not args.random_weights:
@@ -228,6 +301,7 @@ def main() -> None:
         configs = foundation_configs(args, args.weights_dir)
     else:
         configs = {"features": FeaturesConfig(profile="geometric")}
+    configs = apply_overrides(configs, args.set)
     work = args.work or Path(tempfile.mkdtemp(prefix="bench_perception_"))
     jobs = []
     if args.synthetic:
@@ -250,6 +324,16 @@ def main() -> None:
                 rd = work / "oracle" / eid
                 if not rd.exists():
                     oracle_goal_views_mujoco(ep, rd)
+            elif args.goal_views == "points":
+                rd = work / "points" / eid
+                if not rd.exists():
+                    from splatr_pipeline.perception.goal_views import point_splat_goal_views
+
+                    un = ep.open_recording("unshuffle")
+                    gv = point_splat_goal_views(
+                        ep.open_recording("walkthrough"), un.poses(), un.intrinsics
+                    )
+                    write_oracle_goal_views(rd, gv._rgb, gv._depth, gv._alpha)
             else:
                 rd = render_dir_of(ep)
             jobs.append((ep, rd, args.goal_views))
@@ -287,6 +371,8 @@ def main() -> None:
         for k in (
             "recall_current",
             "recall_goal",
+            "recall_current_visible",
+            "recall_goal_visible",
             "precision_current",
             "precision_goal",
             "match_accuracy",
@@ -301,6 +387,7 @@ def main() -> None:
         "profile": args.profile,
         "random_weights": bool(args.random_weights),
         "note": "random weights: timing only" if args.random_weights else "",
+        "overrides": args.set,
         "device": args.device,
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
         "summary": summary,

@@ -137,12 +137,13 @@ class DetectConfig(_ProfileOptions):
     allow_random_weights: bool = False
     batch_size: int = 32
     # geometric profile
-    geo_depth_abs_m: float = 0.04  # residual threshold = abs + rel * rendered depth
-    geo_depth_rel: float = 0.03
+    geo_depth_abs_m: float = 0.02  # residual threshold = abs + rel * rendered depth
+    geo_depth_rel: float = 0.008
     geo_delta_e: float = 18.0  # CIELAB ΔE76 that, with half the depth threshold, marks a change
     geo_align_px: int = 1  # tolerated render/observation misalignment (px)
     geo_open_px: int = 1  # binary opening radius (removes thin misalignment bands)
-    geo_min_area_px: int = 20
+    geo_min_area_px: int = 8
+    geo_min_bbox_side_px: int = 2  # a drawer pulled out 12 cm at 4 m is a 4 px high sliver
     geo_max_area_frac: float = 0.35  # larger regions are render failures, not objects
     geo_hist_bins: tuple[int, int, int] = (8, 4, 4)  # HSV colour histogram bins
 
@@ -163,11 +164,15 @@ class NodesConfig(_ProfileOptions):
     voxel_m: float = 0.01
     max_points: int = 4096
     min_views: int = 1  # nodes seen in fewer frames are dropped
+    min_support: float = 0.0  # share of frames seeing a node that also detect it (0: off)
+    support_tol_m: float = 0.05
     max_depth_m: float = 6.0
     geo_delta: float = 0.2
     geo_tau: float = 0.45
     geo_nn_radius_m: float = 0.04
     geo_min_views: int = 2
+    geo_min_support: float = 0.4
+    geo_centroid_gate: float = 0.5  # merge only if centroids are closer than gate·mean size + 5 cm
 
 
 @dataclass(frozen=True)
@@ -182,6 +187,7 @@ class RefineConfig(_ProfileOptions):
     allow_random_weights: bool = False
     geo_grabcut_iters: int = 3
     geo_duplicate_overlap: float = 0.5  # same-side nodes whose clouds overlap more are merged
+    geo_duplicate_max_centroid_m: float = 0.1  # ... and whose centroids are this close
 
 
 @dataclass(frozen=True)

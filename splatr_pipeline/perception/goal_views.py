@@ -73,3 +73,80 @@ def open_goal_views(render_dir: Path) -> GoalViews:
     except ImportError as exc:
         raise NotFoundError(f"no goal-view reader available ({exc})", render_dir) from None
     return read_goal_views(render_dir)
+
+
+def point_splat_goal_views(
+    walkthrough: object,
+    poses: np.ndarray,
+    intrinsics: object,
+    *,
+    voxel_m: float = 0.015,
+    frame_stride: int = 1,
+    max_depth_m: float = 8.0,
+) -> ArrayGoalViews:
+    """Goal views rendered from the walkthrough recording alone: its frames back-projected into
+    one coloured voxel cloud (the goal state), z-buffered at each pose of ``poses`` with a
+    footprint of one voxel. A stand-in for the splat render (benchmarks, ablations, tests); it
+    needs no simulator and no ground truth. Alpha is 1 where some point landed, else 0.
+    """
+    from splatr_pipeline.perception.geometry import backproject
+
+    K = intrinsics
+    wposes = walkthrough.poses()
+    pts_l, col_l = [], []
+    for i in range(0, len(walkthrough), frame_stride):
+        d = walkthrough.depth_m(i)
+        m = (d > 0) & (d < max_depth_m)
+        pts_l.append(backproject(m, d, K, wposes[i]))
+        col_l.append(walkthrough.rgb(i)[m].astype(np.float32))
+    pts = np.concatenate(pts_l)
+    col = np.concatenate(col_l)
+    keys = np.floor(pts / voxel_m).astype(np.int64)
+    _, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    inv = inv.reshape(-1)
+    n = len(first)
+    cnt = np.bincount(inv, minlength=n).astype(np.float32)
+    P = np.stack([np.bincount(inv, pts[:, k], n) for k in range(3)], 1) / cnt[:, None]
+    C = np.stack([np.bincount(inv, col[:, k], n) for k in range(3)], 1) / cnt[:, None]
+    H, W = K.height, K.width
+    rgb = np.zeros((len(poses), H, W, 3), np.uint8)
+    depth = np.zeros((len(poses), H, W), np.float32)
+    alpha = np.zeros((len(poses), H, W), np.float32)
+    for t, T in enumerate(poses):
+        Tcw = np.linalg.inv(T)
+        pc = P @ Tcw[:3, :3].T + Tcw[:3, 3]
+        z = pc[:, 2]
+        ok = (z > 0.05) & (z < max_depth_m)
+        pc, z, c = pc[ok], z[ok], C[ok]
+        u = K.fx * pc[:, 0] / z + K.cx
+        v = K.fy * pc[:, 1] / z + K.cy
+        keep = (u > -8) & (u < W + 8) & (v > -8) & (v < H + 8)
+        u, v, z, c = u[keep], v[keep], z[keep], c[keep]
+        order = np.argsort(-z)  # far to near: with repeated indices the last (nearest) wins
+        u, v, z, c = u[order], v[order], z[order], c[order]
+        half = np.clip(np.round(0.6 * voxel_m * K.fx / z), 0, 6).astype(int)  # footprint, px
+        zbuf = np.full(H * W, np.inf, np.float32)
+        cbuf = np.zeros((H * W, 3), np.float32)
+        for rad in range(int(half.max()) + 1 if len(half) else 0):
+            sel = np.nonzero(half >= rad)[0]
+            for dy in range(-rad, rad + 1):
+                for dx in range(-rad, rad + 1):
+                    if max(abs(dx), abs(dy)) != rad:
+                        continue  # ring ``rad`` only: rings inside were done before
+                    x = np.floor(u[sel]).astype(int) + dx
+                    y = np.floor(v[sel]).astype(int) + dy
+                    inside = (x >= 0) & (x < W) & (y >= 0) & (y < H)
+                    idx = y[inside] * W + x[inside]
+                    zs, cs = z[sel][inside], c[sel][inside]
+                    tmp = np.full(H * W, np.inf, np.float32)
+                    tmp[idx] = zs
+                    src = np.full(H * W, -1, np.int64)
+                    src[idx] = np.arange(len(idx))
+                    better = tmp < zbuf
+                    zbuf[better] = tmp[better]
+                    cbuf[better] = cs[src[better]]
+        hit = np.isfinite(zbuf)
+        depth[t] = np.where(hit, zbuf, 0).reshape(H, W)
+        alpha[t] = hit.reshape(H, W)
+        rgb[t] = np.clip(cbuf, 0, 255).astype(np.uint8).reshape(H, W, 3)
+    return ArrayGoalViews(rgb, depth, alpha)

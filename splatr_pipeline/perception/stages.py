@@ -216,7 +216,7 @@ def run_detect(ctx: Any) -> None:
                 align_px=cfg.geo_align_px,
                 open_px=cfg.geo_open_px,
                 min_area_px=cfg.geo_min_area_px,
-                min_bbox_side_px=cfg.min_bbox_side_px,
+                min_bbox_side_px=cfg.geo_min_bbox_side_px,
                 max_area_frac=cfg.geo_max_area_frac,
             )
 
@@ -345,11 +345,65 @@ class _Node:
             self.best = (view_score, frame, bbox, mask_png)
 
 
+def _size(points: np.ndarray) -> float:
+    """Diagonal of the 5–95 percentile box of a cloud (m): a size robust to stray points."""
+    lo, hi = np.percentile(points, [5, 95], axis=0)
+    return float(np.linalg.norm(hi - lo))
+
+
 def _view_score(bbox: list[int], area: int, width: int, height: int) -> float:
     """Prefer large views not cut by the image border."""
     x0, y0, x1, y1 = bbox
     cut = x0 <= 0 or y0 <= 0 or x1 >= width or y1 >= height
     return area * (0.3 if cut else 1.0)
+
+
+def node_support(
+    built: list[_Node],
+    regions: list[dict[str, Any]],
+    rec: Any,
+    goal: Any,
+    frames: list[int],
+    min_alpha: float,
+    *,
+    dilate_px: int = 2,
+    tol_m: float = 0.05,
+    n_points: int = 400,
+) -> list[float]:
+    """Per node: the share of frames that see its points (in view, on that side's surface) in
+    which they also fall in a changed region of its side. A real change is detected wherever it
+    is visible; render noise comes and goes."""
+    from scipy import ndimage
+
+    K, poses = rec.intrinsics, rec.poses()
+    changed: dict[tuple[int, str], np.ndarray] = {}
+    for r in regions:
+        key = (r["frame"], r["side"])
+        m = masks.png_to_mask(r["mask_png"])
+        changed[key] = changed[key] | m if key in changed else m
+    changed = {k: ndimage.binary_dilation(v, iterations=dilate_px) for k, v in changed.items()}
+    seen = np.zeros(len(built))
+    hit = np.zeros(len(built))
+    samples = [geometry.cap_points(n.points, n_points) for n in built]
+    for f in frames:
+        obs_d = rec.depth_m(f)
+        goal_d = _goal_depth(goal, f, min_alpha)
+        for k, n in enumerate(built):
+            uv, z = geometry.project(samples[k], K, poses[f])
+            u = np.floor(uv[:, 0]).astype(int)
+            v = np.floor(uv[:, 1]).astype(int)
+            ok = (z > 0.05) & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+            if ok.sum() < max(5, 0.2 * len(z)):
+                continue
+            surf = (obs_d if n.side == "current" else goal_d)[v[ok], u[ok]]
+            on = np.abs(surf - z[ok]) < tol_m + 0.02 * z[ok]
+            if on.sum() < max(5, 0.2 * len(z)):
+                continue
+            seen[k] += 1
+            m = changed.get((f, n.side))
+            if m is not None and m[v[ok][on], u[ok][on]].mean() >= 0.3:
+                hit[k] += 1
+    return [float(h / s) if s else 0.0 for h, s in zip(hit, seen)]
 
 
 def run_nodes(ctx: Any) -> None:
@@ -368,6 +422,7 @@ def run_nodes(ctx: Any) -> None:
     tau = cfg.geo_tau if geo else cfg.tau
     radius = cfg.geo_nn_radius_m if geo else cfg.nn_radius_m
     min_views = cfg.geo_min_views if geo else cfg.min_views
+    gate = cfg.geo_centroid_gate if geo else 0.0
 
     regions = read_table(det_dir / "regions.parquet", regions_spec(dim)).to_pylist()
     regions = [r for r in regions if r["kept"]]
@@ -387,10 +442,15 @@ def run_nodes(ctx: Any) -> None:
             continue
         d = np.asarray(r["descriptor"], np.float64)
         vs = _view_score(r["bbox_px"], r["area_px"], W, H)
+        c_r, size_r = pts.mean(0), _size(pts)
         best, best_s = None, -np.inf
         for n in built:
             if n.side != r["side"]:
                 continue
+            if gate > 0:
+                c_n = n.points.mean(0)
+                if np.linalg.norm(c_r - c_n) > gate * 0.5 * (size_r + _size(n.points)) + 0.05:
+                    continue
             vis = float(d @ n.desc / max(np.linalg.norm(d) * np.linalg.norm(n.desc), 1e-8))
             spa = geometry.nn_ratio(pts, n.points, radius, n.tree()) if delta < 1 else 0.0
             s = delta * vis + (1 - delta) * spa
@@ -413,11 +473,19 @@ def run_nodes(ctx: Any) -> None:
                 _Node(r["side"], r["region_id"], f, d, pts, r["bbox_px"], r["mask_png"], vs)
             )
 
+    min_support = cfg.geo_min_support if geo else cfg.min_support
+    support = [1.0] * len(built)
+    if min_support > 0 and built:
+        stride = int(fmeta["config"].get("frame_stride", 1))
+        frames = [int(f) for f in _frames(len(rec), len(goal), stride)]
+        support = node_support(
+            built, regions, rec, goal, frames, min_alpha, dilate_px=2, tol_m=cfg.support_tol_m
+        )
     rows = []
     for k, n in enumerate(built):
         n_views = len(set(n.frames))
         _, bf, bbox, mpng = n.best
-        kept = n_views >= min_views
+        kept = n_views >= min_views and support[k] >= min_support
         rows.append(
             {
                 "node_id": k,
@@ -436,7 +504,13 @@ def run_nodes(ctx: Any) -> None:
                 "shape": geometry.shape_stats(n.points).tolist(),
                 "points": n.points.tolist(),
                 "kept": kept,
-                "drop_reason": "" if kept else f"seen in {n_views} < {min_views} frames",
+                "drop_reason": ""
+                if kept
+                else (
+                    f"seen in {n_views} < {min_views} frames"
+                    if n_views < min_views
+                    else f"support {support[k]:.2f} < {min_support}"
+                ),
                 "duplicate_of": -1,
             }
         )
@@ -549,7 +623,11 @@ def prune_duplicates(rows: list[dict[str, Any]], profile: str, cfg: Any) -> None
                     > cfg.duplicate_cosine
                 )
             else:
-                same = (
+                close = (
+                    np.linalg.norm(np.subtract(r["centroid"], s["centroid"]))
+                    < cfg.geo_duplicate_max_centroid_m
+                )
+                same = close and (
                     geometry.overlap(pts[r["node_id"]], pts[s["node_id"]], 0.03)
                     > cfg.geo_duplicate_overlap
                 )
