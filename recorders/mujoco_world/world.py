@@ -182,9 +182,12 @@ class MujocoWorld:
         return self.observe()
 
     def close(self) -> None:
+        """Release the GL context; a later ``reset`` opens a new one."""
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        self.room = None
+        self._data = None
 
     def __enter__(self) -> MujocoWorld:
         return self

@@ -396,3 +396,15 @@ def test_same_id_is_identical_across_processes(world):
     o = world.reset(episode_spec("tiny__dev__7"), "unshuffle")
     here = [hashlib.sha256(a.tobytes()).hexdigest() for a in (world._data.qpos, o.rgb, o.depth_m)]
     assert out.stdout.split()[-3:] == here
+
+
+def test_closed_world_says_so_and_can_be_reset_again():
+    from recorders.mujoco_world import MujocoWorld
+
+    w = MujocoWorld()
+    w.reset(episode_spec(EP), "walkthrough")
+    w.close()
+    with pytest.raises(WorldError, match="reset"):
+        w.observe()
+    assert w.reset(episode_spec(EP), "unshuffle").rgb.shape == (224, 224, 3)
+    w.close()
