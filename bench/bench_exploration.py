@@ -1,8 +1,9 @@
 """Exploration coverage of the explorer in the embedded world; prints JSON.
 
-For each dev episode the walkthrough stage is explored for up to ``--max-steps`` actions and, at
-every checkpoint (default 250 and 1000 steps), two shares are scored with simulator ground truth
-(here in the bench only; the agent never sees it):
+For each dev episode the walkthrough stage is explored once per step budget (default 250 =
+official and 1000 = SplatR's), with the explorer settings ``splatr record`` uses for that budget,
+and two shares are scored with simulator ground truth (here in the bench only; the agent never
+sees it):
 
 - ``floor``: share of the room's free floor (5 cm cells inside the room, not under a furniture
   footprint) on which the agent's depth points have landed (its map's floor layer);
@@ -45,39 +46,40 @@ def gt_free_floor(world, m) -> np.ndarray:
 
 
 def run_episode(world, spec, checkpoints: list[int], min_pixels: int) -> dict:
-    from recorders.agent import Explorer
+    """One exploration per step budget in ``checkpoints`` (as ``splatr record`` would run it,
+    with ``ExplorerConfig.for_budget``), each scored when it ends."""
+    from recorders.agent import Explorer, ExplorerConfig
 
-    obs = world.reset(spec, "walkthrough")
-    movable = {o.name for o in world.object_states() if o.pickupable}
-    names = world.segmentation_names()
-    best_px: dict[str, int] = {}
-
-    def look(seg: np.ndarray) -> None:
-        ids, counts = np.unique(seg, return_counts=True)
-        for i, c in zip(ids.tolist(), counts.tolist()):
-            n = names.get(int(i))
-            if n in movable and c > best_px.get(n, 0):
-                best_px[n] = c
-
-    ex = Explorer(world.settings)
-    action = result = None
-    out = {"episode_id": spec.episode_id, "room": spec.room, "movable_objects": len(movable)}
-    look(world.segmentation())
-    t0 = time.perf_counter()
-    step = 0
-    finished_at = None
+    out = {"episode_id": spec.episode_id, "room": spec.room}
     for cp in sorted(checkpoints):
-        while step < cp and finished_at is None:
+        obs = world.reset(spec, "walkthrough")
+        movable = {o.name for o in world.object_states() if o.pickupable}
+        names = world.segmentation_names()
+        best_px: dict[str, int] = {}
+
+        def look(seg: np.ndarray, names=names, movable=movable, best_px=best_px) -> None:
+            ids, counts = np.unique(seg, return_counts=True)
+            for i, c in zip(ids.tolist(), counts.tolist()):
+                n = names.get(int(i))
+                if n in movable and c > best_px.get(n, 0):
+                    best_px[n] = c
+
+        out["movable_objects"] = len(movable)
+        ex = Explorer(world.settings, ExplorerConfig.for_budget(cp))
+        action = result = None
+        look(world.segmentation())
+        t0 = time.perf_counter()
+        step = 0
+        while step < cp:
             action = ex.act(obs, action, result)
             if action is None:
-                finished_at = step
                 break
             result = world.step(action)
             obs = world.observe()
             look(world.segmentation())
             step += 1
         m = copy.deepcopy(ex.map)
-        if finished_at is None:
+        if not ex.finished:
             m.integrate(obs)  # the newest view, not yet seen by act()
         gt = gt_free_floor(world, m)
         observed = (m.free_hits > 0) & gt
@@ -86,9 +88,9 @@ def run_episode(world, spec, checkpoints: list[int], min_pixels: int) -> dict:
             "floor": float(observed.sum() / max(gt.sum(), 1)),
             "objects": seen_obj / max(len(movable), 1),
             "steps_used": step,
+            "covered_before_budget": ex.finished,
+            "wall_s": time.perf_counter() - t0,
         }
-    out["finished_at_step"] = finished_at
-    out["wall_s"] = time.perf_counter() - t0
     return out
 
 

@@ -192,7 +192,7 @@ def record_stage(
     sink = _BackgroundAppender(writer) if background_io else writer
     rec.io_s += time.perf_counter() - t
 
-    explorer = Explorer(world.settings, explorer_config)
+    explorer = Explorer(world.settings, explorer_config or ExplorerConfig.for_budget(budget))
     action: Action | None = None
     result: StepResult | None = None
     try:

@@ -64,6 +64,12 @@ class ExplorerConfig:
     #: the step budget lasts: more views of surfaces and objects for the splat
     revisit: bool = True
 
+    @classmethod
+    def for_budget(cls, steps: int) -> ExplorerConfig:
+        """Defaults for a step budget: with SplatR-sized budgets (>= 800 steps) scans are placed
+        closer together (0.75 m instead of 1.25 m), giving more views of every surface."""
+        return cls(scan_spacing_m=0.75) if steps >= 800 else cls()
+
 
 class Explorer:
     """Frontier exploration policy; call :meth:`act` with each new observation."""
@@ -77,6 +83,8 @@ class Explorer:
         self._goal_cell: np.ndarray | None = None
         self._face_xy: np.ndarray | None = None
         self._goal_kind = "frontier"
+        #: pitch limits learned from failed look actions (degrees down)
+        self._pitch_lo, self._pitch_hi = -90.0, 90.0
         self._goal_steps = 0
         self._failed = 0
         self._tried: list[np.ndarray] = []
@@ -118,7 +126,11 @@ class Explorer:
             self._failed += 1
             self._queue.clear()
         elif action.kind in (ActionKind.LOOK_UP, ActionKind.LOOK_DOWN):
-            # at a pitch limit: drop the rest of the pitch changes queued
+            # at a pitch limit: remember it, and drop the pitch changes queued
+            if action.kind == ActionKind.LOOK_DOWN:
+                self._pitch_hi = min(self._pitch_hi, pose.pitch_down_deg)
+            else:
+                self._pitch_lo = max(self._pitch_lo, pose.pitch_down_deg)
             self._queue = deque(
                 a for a in self._queue if a.kind not in (ActionKind.LOOK_UP, ActionKind.LOOK_DOWN)
             )
@@ -129,7 +141,7 @@ class Explorer:
             self._queue.extend(self._scan_actions(pose))
         if self._queue:
             return self._queue.popleft()
-        for _ in range(8):  # choose goals until one yields an action
+        for _ in range(32):  # choose goals until one yields an action (tried ones are skipped)
             if self._goal is None:
                 if self._should_scan(pose):
                     self._queue.extend(self._scan_actions(pose))
@@ -146,9 +158,7 @@ class Explorer:
                 d = nav_action(self.map, pose, self._goal, self.settings, self.config.nav)
                 if d.status == "move":
                     self._goal_steps += 1
-                    fix = pitch_actions(
-                        pose.pitch_down_deg, self.config.walk_pitch_deg, self.settings.look_deg
-                    )
+                    fix = self._pitch_to(pose.pitch_down_deg, self.config.walk_pitch_deg)
                     if fix:  # walk with the camera tilted down to see obstacles ahead
                         return fix[0]
                     return d.action
@@ -289,12 +299,17 @@ class Explorer:
         acts: list[Action] = []
         pitch = pose.pitch_down_deg
         for i, p in enumerate(self.config.scan_pitches_deg):
-            acts += pitch_actions(pitch, p, self.settings.look_deg)
-            pitch = p
+            acts += self._pitch_to(pitch, p)
+            pitch = float(np.clip(p, self._pitch_lo, self._pitch_hi))
             kind = ActionKind.ROTATE_LEFT if i % 2 == 0 else ActionKind.ROTATE_RIGHT
             acts += [Action(kind) for _ in range(n - 1)]
-        acts += pitch_actions(pitch, self.config.walk_pitch_deg, self.settings.look_deg)
+        acts += self._pitch_to(pitch, self.config.walk_pitch_deg)
         return acts
+
+    def _pitch_to(self, current_deg: float, target_deg: float) -> list[Action]:
+        """Look actions toward ``target_deg``, within the pitch limits met so far."""
+        target = float(np.clip(target_deg, self._pitch_lo, self._pitch_hi))
+        return pitch_actions(current_deg, target, self.settings.look_deg)
 
 
 def _stamp(mask: np.ndarray, c: np.ndarray, kernel: np.ndarray, value: bool) -> None:

@@ -50,6 +50,8 @@ class BoxWorld:
     settings: WorldSettings = field(default_factory=lambda: WorldSettings(width=64, height=64))
     camera_height_m: float = 1.5
     radius_m: float = 0.2
+    #: allowed camera pitch, degrees (positive = down)
+    pitch_range: tuple[float, float] = (-30.0, 60.0)
     name: str = "boxworld"
 
     def __post_init__(self) -> None:
@@ -146,7 +148,7 @@ class BoxWorld:
         if action.kind in (ActionKind.LOOK_UP, ActionKind.LOOK_DOWN):
             sign = 1 if action.kind == ActionKind.LOOK_DOWN else -1
             p = self.pitch_deg + sign * s.look_deg
-            if not -30 - 1e-6 <= p <= 60 + 1e-6:
+            if not self.pitch_range[0] - 1e-6 <= p <= self.pitch_range[1] + 1e-6:
                 return StepResult(False, "horizon limit")
             self.pitch_deg = p
             return StepResult(True)

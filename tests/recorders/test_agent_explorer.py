@@ -50,6 +50,16 @@ def test_explorer_stops_by_itself_when_no_frontier_or_scan_spot_is_left():
     assert d[np.triu_indices(len(scans), 1)].min() >= ex.config.scan_spacing_m - 1e-6
 
 
+def test_explorer_copes_with_a_camera_that_cannot_tilt():
+    w = living_room(WorldSettings(width=64, height=64))
+    w.pitch_range = (0.0, 0.0)
+    log = []
+    ex, res = explore(w, 250, on_step=lambda o, a, r: log.append((a.kind, r.success)))
+    failed_looks = [k for k, ok in log if not ok and k.value.startswith("look")]
+    assert len(failed_looks) <= 2
+    assert _floor_coverage(w, ex.map) > 0.8
+
+
 def test_explorer_respects_the_step_budget():
     w, ex, res, log = _run(WorldSettings(width=64, height=64), budget=12)
     assert res.steps == 12 == len(log)
