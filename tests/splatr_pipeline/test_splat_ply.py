@@ -29,7 +29,7 @@ def test_header_is_the_standard_3dgs_layout(tmp_path):
     props = [ln.split()[-1] for ln in header if ln.startswith("property")]
     assert header[1] == "format binary_little_endian 1.0" and "element vertex 5" in header
     assert props == [
-        *"x y z nx ny nz f_dc_0 f_dc_1 f_dc_2 opacity".split(),
+        *["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2", "opacity"],
         *[f"scale_{i}" for i in range(3)],
         *[f"rot_{i}" for i in range(4)],
     ]

@@ -8,8 +8,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from splatr_data.errors import ConfigError, DeviceError  # noqa: E402
-from splatr_pipeline.splat.rasterize import (  # noqa: E402
+from splatr_data.errors import ConfigError, DeviceError
+from splatr_pipeline.splat.rasterize import (
     backend_names,
     has_gsplat,
     rasterization,
