@@ -61,6 +61,7 @@ def record(
     from recorders.record import episode_complete, record_episode
     from recorders.registry import get_world
     from splatr_data.dataset import Dataset
+    from splatr_data.errors import OverwriteError
     from splatr_data.types import StepBudget
 
     entry = get_world(world_name)
@@ -72,6 +73,15 @@ def record(
         click.echo(f"{skipped} of {len(specs)} episodes already recorded; skipping them", err=True)
     if not todo:
         return
+    if not overwrite:
+        for s in todo:
+            ep = ds.episode(s.episode_id)
+            if (ep.dir / "spec.json").is_file() and ep.spec != s:
+                raise OverwriteError(
+                    f"episode {s.episode_id} was recorded with other settings (budget, camera or "
+                    "seed); pass --overwrite to record it again",
+                    ep.dir / "spec.json",
+                )
     ds.add_provenance(
         "splatr record " + " ".join(sys.argv[2:] if len(sys.argv) > 2 else []),
         {"world": world_name, "budget": budget, "segmentation": segmentation},

@@ -130,8 +130,7 @@ def test_cli_records_a_tiny_room_episode_and_the_dataset_verifies(tmp_path, caps
         "--segmentation",
         "--json",
     ]
-    budget_args = []
-    assert main(args + budget_args) == 0
+    assert main(args) == 0
     ds = Dataset.open(out)
     assert ds.episode_ids() == ["tiny__dev__0"]
     ep = ds.episode("tiny__dev__0")
@@ -143,3 +142,8 @@ def test_cli_records_a_tiny_room_episode_and_the_dataset_verifies(tmp_path, caps
     assert main(args) == 0  # resume: nothing to do
     assert "already recorded" in capsys.readouterr().err
     assert main(["dataset", "verify", str(out)]) == 0
+    # the same episode with another budget is refused (one line) unless --overwrite is given
+    capsys.readouterr()
+    assert main([*args, "--budget", "splatr"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--overwrite" in err
