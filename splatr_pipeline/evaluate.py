@@ -443,12 +443,30 @@ class EvalOptions:
     preset: str = "auto"
     show_progress: bool = True
     top_views: bool = False
+    #: stage name -> config overrides (``--set STAGE.FIELD=VALUE``)
+    overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+def preload_torch() -> None:
+    """Import torch (and its compiler stack) before a simulator's GL libraries are loaded.
+
+    In one process with the MuJoCo world (EGL), triton's native library loaded *after* MuJoCo's
+    GL stack segfaults (seen on this machine: torch.optim -> torch._dynamo -> triton). Commands
+    that run a world and torch stages in one process (eval, demo) call this first.
+    """
+    try:
+        import torch
+        import torch._dynamo  # noqa: F401
+    except ImportError:  # no torch installed: nothing to preload
+        pass
 
 
 def open_world(name: str, spec: EpisodeSpec | None = None):
     """Construct a world backend from the registry with the episode's camera settings."""
     from recorders.protocol import WorldSettings
     from recorders.registry import get_world
+
+    preload_torch()
 
     settings = WorldSettings()
     if spec is not None:
@@ -510,6 +528,7 @@ def evaluate(
                     profile=options.profile,
                     preset=options.preset,
                     show_progress=options.show_progress,
+                    overrides=options.overrides,
                 ),
             )
             ep = dataset.episode(eid)

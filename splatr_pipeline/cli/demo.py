@@ -40,6 +40,13 @@ DEFAULT_EPISODE = "tiny__dev__0"
 @click.option(
     "--device", default="auto", show_default=True, type=click.Choice(["auto", "cpu", "cuda"])
 )
+@click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="STAGE.FIELD=VALUE",
+    help="Override a stage setting (as in `splatr process`).",
+)
 @click.option("--preset", default="demo", show_default=True, help="Splat preset.")
 def demo(
     out: Path,
@@ -49,6 +56,7 @@ def demo(
     budget_name: str,
     device: str,
     preset: str,
+    settings: tuple[str, ...],
 ) -> None:
     """Record, process and execute one embedded episode; write an HTML report."""
     from rich.console import Console
@@ -108,7 +116,11 @@ def demo(
                 timings[f"record {stage}"] = rec.wall_s
         else:
             console.print("recordings exist; reusing them")
-        options = ProcessOptions(device=device, profile=profile, preset=preset)
+        from splatr_pipeline.cli.process import _parse_set
+
+        options = ProcessOptions(
+            device=device, profile=profile, preset=preset, overrides=_parse_set(settings)
+        )
         for run in run_stages(ds, spec.episode_id, options):
             timings[run.stage] = run.seconds if not run.cached else 0.0
             console.print(

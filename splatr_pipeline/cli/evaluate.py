@@ -35,6 +35,13 @@ import click
 @click.option(
     "--device", default="auto", show_default=True, type=click.Choice(["auto", "cpu", "cuda"])
 )
+@click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="STAGE.FIELD=VALUE",
+    help="Override a stage setting (as in `splatr process`).",
+)
 @click.option("--preset", default="auto", show_default=True, help="Splat preset: auto, demo, full.")
 def eval_command(
     world_name: str,
@@ -44,6 +51,7 @@ def eval_command(
     budget_name: str,
     device: str,
     preset: str,
+    settings: tuple[str, ...],
 ) -> None:
     """Record, process and execute EPISODES into --out (resuming); print the paper's table."""
     from rich.console import Console
@@ -67,6 +75,7 @@ def eval_command(
                 "budget": budget_name,
                 "device": device,
                 "preset": preset,
+                "set": list(settings),
             }
         },
     )
@@ -77,8 +86,15 @@ def eval_command(
         if phase == "done":
             bar.update(1)
 
+    from splatr_pipeline.cli.process import _parse_set
+
     options = EvalOptions(
-        world=world_name, profile=profile, budget_name=budget_name, device=device, preset=preset
+        world=world_name,
+        profile=profile,
+        budget_name=budget_name,
+        device=device,
+        preset=preset,
+        overrides=_parse_set(settings),
     )
     table = evaluate(ds, specs, options, on_episode=on_episode)
     bar.close()
