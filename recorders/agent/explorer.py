@@ -157,12 +157,16 @@ class Explorer:
             if not done:
                 d = nav_action(self.map, pose, self._goal, self.settings, self.config.nav)
                 if d.status == "move":
-                    self._goal_steps += 1
+                    # walk with the camera tilted down to see obstacles ahead; a lattice plan
+                    # around a tight spot is followed through (a failed move clears it)
                     fix = self._pitch_to(pose.pitch_down_deg, self.config.walk_pitch_deg)
-                    if fix:  # walk with the camera tilted down to see obstacles ahead
+                    if fix:
                         return fix[0]
-                    return d.action
-                if d.status == "arrived" and self._face_xy is not None:
+                    acts = d.plan or [d.action]
+                    self._goal_steps += len(acts)
+                    self._queue.extend(acts[1:])
+                    return acts[0]
+                if d.status in ("arrived", "near") and self._face_xy is not None:
                     # face the frontier the goal was chosen for (moves may have been sideways)
                     bearing = math.atan2(self._face_xy[1] - pose.y, self._face_xy[0] - pose.x)
                     turn = rotation_actions(pose, bearing, self.settings.rotate_deg)

@@ -56,17 +56,23 @@ class NavConfig:
     #: camera pitch limits (AI2-THOR horizon: -30 up .. 60 down)
     min_pitch_down_deg: float = -30.0
     max_pitch_down_deg: float = 60.0
-    #: within this travel time of the goal a stuck agent counts as arrived
+    #: within this travel time of the goal a stuck agent is "near" it
     arrive_tol_m: float = 0.3
+    #: search budget (poses) of the lattice planner used when the greedy descent is stuck
+    max_plan_expansions: int = 4000
 
 
 @dataclass
 class NavDecision:
-    """What :func:`nav_action` decided. ``status``: move, arrived, unreachable."""
+    """What :func:`nav_action` decided. ``status``: ``move``; ``arrived`` (in a goal cell);
+    ``near`` (stuck within ``arrive_tol_m`` of the goal, no action sequence gets closer);
+    ``unreachable``."""
 
     status: str
     action: Action | None = None
     time_to_goal_m: float = math.inf
+    #: when set, the whole action sequence found by the lattice search (``action`` is its first)
+    plan: list[Action] | None = None
 
 
 def _window(m: OccupancyMap, extra_cells: np.ndarray, margin_m: float) -> tuple[slice, slice]:
@@ -204,9 +210,89 @@ def nav_action(
             _, _, signed = min(options)
             kind = ActionKind.ROTATE_LEFT if signed > 0 else ActionKind.ROTATE_RIGHT
             return NavDecision("move", Action(kind), f0)
+    # the greedy descent is stuck (the 0.25 m lattice does not fit the path): search the
+    # lattice of poses the actions can reach, guided by the travel times
+    plan = lattice_plan(m, pose, goal[win], field, blocked, off, known_free, settings, config)
+    if plan:
+        return NavDecision("move", plan[0], f0, plan=plan)
     if f0 <= config.arrive_tol_m:
-        return NavDecision("arrived", time_to_goal_m=f0)
+        return NavDecision("near", time_to_goal_m=f0)
     return NavDecision("unreachable", time_to_goal_m=f0)
+
+
+def lattice_plan(
+    m: OccupancyMap,
+    pose: AgentPose,
+    goal_win: np.ndarray,
+    field: np.ndarray,
+    blocked: np.ndarray,
+    off: np.ndarray,
+    known_free: np.ndarray,
+    settings: WorldSettings,
+    config: NavConfig,
+) -> list[Action] | None:
+    """Fewest actions (moves and rotations) from ``pose`` to a goal cell, by A* over the poses
+    the discrete actions reach; the travel-time ``field`` (window) is the heuristic. None if no
+    plan is found within ``config.max_plan_expansions``."""
+    import heapq
+
+    step = settings.grid_m
+    n = max(round(360.0 / settings.rotate_deg), 1)
+    h_w = field.shape
+
+    def cell_of(xy: np.ndarray) -> tuple[int, int]:
+        c = m.world_to_cell(xy) - off
+        return int(c[0]), int(c[1])
+
+    def heur(c: tuple[int, int]) -> float:
+        f = field[c] if 0 <= c[0] < h_w[0] and 0 <= c[1] < h_w[1] else math.inf
+        return f / step
+
+    start_c = cell_of(pose.xy)
+    start = (start_c, 0)
+    xy_of = {start: pose.xy}
+    prev: dict = {start: None}
+    g = {start: 0}
+    heap = [(heur(start_c), 0, 0, start)]
+    tie = 0
+    moves = MOVES if config.allow_strafe else {ActionKind.MOVE_AHEAD: 0.0}
+    while heap and len(prev) < config.max_plan_expansions:
+        _, gc, _, state = heapq.heappop(heap)
+        if gc > g[state]:
+            continue
+        c, k = state
+        if goal_win[c]:
+            actions = []
+            while prev[state] is not None:
+                state, a = prev[state]
+                actions.append(a)
+            return actions[::-1]
+        xy = xy_of[state]
+        succ = [
+            ((c, (k + 1) % n), xy, ActionKind.ROTATE_LEFT),
+            ((c, (k - 1) % n), xy, ActionKind.ROTATE_RIGHT),
+        ]
+        heading = pose.heading_rad + math.radians(k * settings.rotate_deg * LEFT_SIGN)
+        for kind, angle in moves.items():
+            a = heading + math.radians(angle)
+            nxy = xy + step * np.array([math.cos(a), math.sin(a)])
+            nc = cell_of(nxy)
+            if not (0 <= nc[0] < h_w[0] and 0 <= nc[1] < h_w[1]):
+                continue
+            if not segment_clear(blocked, np.array(c), np.array(nc)):
+                continue
+            if angle != 0.0 and config.strafe_known_only and not known_free[nc]:
+                continue
+            succ.append(((nc, k), nxy, kind))
+        for ns, nxy, kind in succ:
+            ng = gc + 1
+            if ng < g.get(ns, math.inf):
+                g[ns] = ng
+                prev[ns] = (state, Action(kind))
+                xy_of[ns] = nxy
+                tie += 1
+                heapq.heappush(heap, (ng + heur(ns[0]), ng, tie, ns))
+    return None
 
 
 def rotation_actions(pose: AgentPose, bearing_rad: float, rotate_deg: float) -> list[Action]:
@@ -308,10 +394,15 @@ class Navigator:
             d = nav_action(self.map, self.pose, goal, self.world.settings, self.config)
             if d.status == "arrived":
                 return True
-            if d.status == "unreachable":
+            if d.status in ("near", "unreachable"):
                 return False
-            res = self.step(d.action)
-            used += 1
+            for a in d.plan or [d.action]:
+                if not self._budget_ok(None if max_steps is None else max_steps - used):
+                    return False
+                res = self.step(a)
+                used += 1
+                if not res.success:
+                    break
             stuck = 0 if res.success else stuck + 1
             if stuck > 8:
                 return False
@@ -405,7 +496,8 @@ class Navigator:
         reach_m: float = 1.4,
         attempts: int = 3,
     ) -> bool:
-        """Stand within ``reach_m`` of the point, facing it with it near the image centre.
+        """Stand within ``reach_m`` of the point (camera to point), facing it with it near the
+        image centre; True when it ends in view and in reach (:meth:`can_reach`).
 
         Picks the spot that minimises travel time plus a penalty for the angle between the
         bearing to the point and the headings the agent can take; if the point is hidden from
@@ -416,13 +508,16 @@ class Navigator:
         start = self.steps_taken
         excluded = np.zeros(m.shape, bool)
         s = self.world.settings
-        for _ in range(attempts):
+        for attempt in range(attempts):
             left = max_steps - (self.steps_taken - start)
             if not self._budget_ok(left):
                 return False
-            spots = self.view_spots(p, reach_m) & ~excluded
+            # first aim at the best spot, inside the reach by the lattice's slack (the agent
+            # stops within ~0.25 m of it); later attempts take any spot in reach
+            slack = self.world.settings.grid_m if attempt == 0 else 0.05
+            spots = self.view_spots(p, reach_m - slack) & ~excluded
             if not spots.any():
-                return self.in_view(p)
+                return self.can_reach(p, reach_m)
             pose = self.pose
             here = np.zeros(m.shape, bool)
             hc = m.world_to_cell(pose.xy)
@@ -441,27 +536,46 @@ class Navigator:
             cost = full[cells[:, 0], cells[:, 1]] + misalign / 45.0 * 1.5
             best = cells[int(np.argmin(cost))]
             goal = np.zeros(m.shape, bool)
-            k = disc(0.2, m.resolution_m)
-            r = k.shape[0] // 2
-            ys, xs = np.nonzero(k)
-            gcells = np.stack([ys - r + best[0], xs - r + best[1]], axis=1)
-            gcells = gcells[m.inside(gcells)]
-            goal[gcells[:, 0], gcells[:, 1]] = True
-            goal &= spots
+            if attempt == 0:
+                k = disc(0.2, m.resolution_m)
+                r = k.shape[0] // 2
+                ys, xs = np.nonzero(k)
+                gcells = np.stack([ys - r + best[0], xs - r + best[1]], axis=1)
+                gcells = gcells[m.inside(gcells)]
+                goal[gcells[:, 0], gcells[:, 1]] = True
+                goal &= spots
+            else:
+                goal = spots
             left = max_steps - (self.steps_taken - start)
-            self.go_to_cells(goal, left)
+            reached = self.go_to_cells(goal, left)
+            log.debug(
+                "go_to_view attempt %d: %d spots, goal %d cells, reached=%s at %s",
+                attempt,
+                int(spots.sum()),
+                int(goal.sum()),
+                reached,
+                self.pose,
+            )
             left = max_steps - (self.steps_taken - start)
             self.look_at(p, left)
-            if self.in_view(p):
+            if self.can_reach(p, reach_m):
                 return True
-            # hidden or not reached: try a spot elsewhere
-            ex = m.world_to_cell(self.pose.xy)
-            k = disc(0.75, m.resolution_m)
-            r = k.shape[0] // 2
-            ys, xs = np.nonzero(k)
-            ecells = np.stack([ys - r + ex[0], xs - r + ex[1]], axis=1)
-            ecells = np.concatenate([ecells, np.stack([ys - r + best[0], xs - r + best[1]], 1)])
-            ecells = ecells[m.inside(ecells)]
-            excluded[ecells[:, 0], ecells[:, 1]] = True
-            log.debug("point %s not in view from %s; retrying", p, self.pose)
-        return self.in_view(p)
+            if reached:
+                # hidden from there: try spots away from this one
+                ex = m.world_to_cell(self.pose.xy)
+                k = disc(0.5, m.resolution_m)
+                r = k.shape[0] // 2
+                ys, xs = np.nonzero(k)
+                ecells = np.stack([ys - r + ex[0], xs - r + ex[1]], axis=1)
+                ecells = ecells[m.inside(ecells)]
+                excluded[ecells[:, 0], ecells[:, 1]] = True
+            else:  # the lattice of poses does not reach those cells
+                excluded |= goal
+            log.debug("point %s not in view or reach from %s; retrying", p, self.pose)
+        return self.can_reach(p, reach_m)
+
+    def can_reach(self, point_world: np.ndarray, reach_m: float = 1.4) -> bool:
+        """The point is in view (:meth:`in_view`) and within ``reach_m`` of the camera."""
+        pose = self.pose
+        dist = math.dist((pose.x, pose.y, pose.z), tuple(np.asarray(point_world, float)))
+        return dist <= reach_m and self.in_view(point_world)

@@ -148,3 +148,36 @@ def test_nav_action_says_unreachable_for_a_closed_room():
     goal[gc[0], gc[1]] = True
     d = nav_action(m, AgentPose(0.5, 0.5, 1.5, 0.0, 30.0), goal, WorldSettings(), NavConfig())
     assert d.status == "unreachable"
+
+
+def test_lattice_plan_finds_the_fewest_actions_and_keeps_clear():
+    from recorders.agent.navigation import goal_travel_time, lattice_plan
+
+    m = _known_room()
+    settings = WorldSettings()
+    cfg = NavConfig(allow_strafe=False)
+    goal = np.zeros(m.shape, bool)
+    gc = m.world_to_cell(np.array([3.25, 0.5]))
+    goal[gc[0] - 3 : gc[0] + 4, gc[1] - 3 : gc[1] + 4] = True
+    start = AgentPose(0.5, 0.5, 1.5, math.pi / 2, 30.0)
+    field, blocked, win = goal_travel_time(m, goal, start.xy, cfg)
+    off = np.array([win[0].start, win[1].start])
+    plan = lattice_plan(m, start, goal[win], field, blocked, off, m.free_in(win), settings, cfg)
+    assert plan
+    pose, visited = start, []
+    for a in plan:
+        if a.kind == ActionKind.MOVE_AHEAD:
+            xy = pose.xy + 0.25 * np.array([math.cos(pose.heading_rad), math.sin(pose.heading_rad)])
+            pose = AgentPose(xy[0], xy[1], pose.z, pose.heading_rad, pose.pitch_down_deg)
+            visited.append(pose)
+        else:
+            sign = 1 if a.kind == ActionKind.ROTATE_LEFT else -1
+            pose = AgentPose(pose.x, pose.y, pose.z, pose.heading_rad + sign * math.pi / 2, 30.0)
+    c = m.world_to_cell(pose.xy)
+    assert goal[c[0], c[1]]
+    for p in visited:
+        c = m.world_to_cell(p.xy) - off
+        assert not blocked[c[0], c[1]]
+    # the gap is at y in [2.2, 3.0]: up ~8 moves, across ~11, down ~8, plus a few turns
+    moves = sum(a.kind == ActionKind.MOVE_AHEAD for a in plan)
+    assert 20 <= moves <= 30 and len(plan) - moves <= 4
