@@ -6,6 +6,13 @@ Per cell the map counts depth points that fell on the floor (``free_hits``), poi
 ``obstacle_min_m`` and the top of the agent above the floor (``obstacle_hits``) and any point at all
 (``seen_hits``); failed moves mark ``collision`` cells. Only observations feed it (RGB-D and the
 camera pose), never simulator ground truth.
+
+File format (``explore_map.npz``, written by :meth:`OccupancyMap.save` beside each recording):
+``format_version`` int; ``origin_xy`` float64 [2] (world x, y of the corner of cell [0, 0], m);
+``resolution_m`` float; ``floor_z`` and ``camera_height_m`` float (NaN if unknown);
+``free_hits``, ``obstacle_hits``, ``seen_hits`` uint16 [H, W] point counts; ``collision``,
+``free``, ``obstacle``, ``seen`` bool [H, W] (the derived layers, for other tools);
+``config_json`` the :class:`MapConfig` as JSON.
 """
 
 from __future__ import annotations
