@@ -162,6 +162,21 @@ def score_episode(ep, dirs: dict[str, Path]) -> dict:
     )
     res["recall_goal_visible"] = sum(o["found_goal"] for o in vis_g) / len(vis_g) if vis_g else None
     res["objects"] = objects
+    openable = {s.name: bool(s.openable) for _, s in changed}
+    ok_kind = [
+        m
+        for m in matches
+        if hit.get(m["current_node_id"]) is not None
+        and hit.get(m["current_node_id"]) == hit.get(m["goal_node_id"])
+    ]
+    res["kind_accuracy"] = (
+        sum((m["kind"] == "open") == openable[hit[m["current_node_id"]]] for m in ok_kind)
+        / len(ok_kind)
+        if ok_kind
+        else None
+    )
+    # a wrong "move" makes the agent carry something that was not misplaced (FixedStrict → 0)
+    res["wrong_move_matches"] = sum(m["kind"] == "move" for m in matches if m not in ok_kind)
     res["matches"] = len(matches)
     res["match_accuracy"] = n_correct / len(matches) if matches else None
     res["objects_matched"] = len(correct) / len(changed) if changed else None
@@ -367,6 +382,10 @@ def main() -> None:
         return round(float(np.mean(vals)), 4) if vals else None
 
     summary = {"episodes": len(per_episode), "seconds_per_frame_median": med("seconds_per_frame")}
+    if per_episode and "wrong_move_matches" in per_episode[0]:
+        summary["episodes_without_wrong_move"] = sum(
+            r["wrong_move_matches"] == 0 for r in per_episode
+        )
     if per_episode and "changed" in per_episode[0]:
         for k in (
             "recall_current",
@@ -378,6 +397,8 @@ def main() -> None:
             "match_accuracy",
             "objects_matched",
             "false_positive_nodes",
+            "kind_accuracy",
+            "wrong_move_matches",
         ):
             summary[f"{k}_mean"] = mean(k)
         tot = sum(r["changed"] for r in per_episode)

@@ -195,15 +195,15 @@ class MatchConfig(_ProfileOptions):
     """Current ↔ goal node matching, category-agnostic.
 
     Similarity: descriptor cosine (foundation); colour + shape (geometric). ``kind`` is "open"
-    when the pair sits in place (centroids closer than ``open_max_displacement_m``, or clouds
-    overlapping more than ``open_min_overlap``), else "move".
+    when the pair sits in place (the two clouds come within ``open_max_gap_m`` of each other and
+    their centroids within ``open_max_displacement_m``), else "move".
     """
 
     profile: str = "auto"
     method: str = "hungarian"  # "hungarian" | "greedy"
     min_similarity: float = 0.6
-    open_max_displacement_m: float = 0.12
-    open_min_overlap: float = 0.3
+    open_max_displacement_m: float = 0.6
+    open_max_gap_m: float = 0.05
     overlap_radius_m: float = 0.03
     geo_colour_weight: float = 0.6
     geo_min_similarity: float = 0.45

@@ -77,6 +77,14 @@ def overlap(a: np.ndarray, b: np.ndarray, radius_m: float) -> float:
     return max(nn_ratio(a, b, radius_m), nn_ratio(b, a, radius_m))
 
 
+def gap(a: np.ndarray, b: np.ndarray) -> float:
+    """Smallest distance between a point of ``a`` and a point of ``b`` (m); inf if one is empty."""
+    if len(a) == 0 or len(b) == 0:
+        return float("inf")
+    d, _ = cKDTree(b).query(a, k=1)
+    return float(d.min())
+
+
 def shape_stats(points: np.ndarray) -> np.ndarray:
     """float32 [4]: the three PCA extents (2·std along principal axes, descending, m) and the
     vertical extent (z range between the 5th and 95th percentile, m)."""

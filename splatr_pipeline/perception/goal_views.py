@@ -19,7 +19,10 @@ ORACLE_FILE = "oracle_goal_views.npz"
 
 
 class GoalViews(Protocol):
-    """Rendered goal views aligned with unshuffle frame index ``i``."""
+    """Rendered goal views, indexed by unshuffle frame index ``i``; ``frames`` lists the
+    unshuffle frames that have a view."""
+
+    frames: list[int]
 
     def __len__(self) -> int: ...
     def rgb(self, i: int) -> np.ndarray: ...  # uint8 [H, W, 3]
@@ -36,6 +39,7 @@ class ArrayGoalViews:
         self._alpha = (
             (self._depth > 0).astype(np.float32) if alpha is None else np.asarray(alpha, np.float32)
         )
+        self.frames = list(range(len(self._rgb)))
 
     def __len__(self) -> int:
         return len(self._rgb)
@@ -69,10 +73,38 @@ def open_goal_views(render_dir: Path) -> GoalViews:
         with np.load(oracle) as z:
             return ArrayGoalViews(z["rgb"], z["depth_m"], z["alpha"])
     try:
-        from splatr_pipeline.splat.render import read_goal_views
+        from splatr_pipeline.splat.goal_views import read_goal_views
     except ImportError as exc:
         raise NotFoundError(f"no goal-view reader available ({exc})", render_dir) from None
-    return read_goal_views(render_dir)
+    return FrameIndexedGoalViews(read_goal_views(render_dir))
+
+
+class FrameIndexedGoalViews:
+    """Goal views whose rows hold the unshuffle frames ``views.frame_index`` (the render stage's
+    layout), addressed by unshuffle frame index."""
+
+    def __init__(self, views: object):
+        self._views = views
+        index = list(getattr(views, "frame_index", None) or range(len(views)))
+        self._row = {int(f): r for r, f in enumerate(index)}
+        self.frames = sorted(self._row)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def _r(self, i: int) -> int:
+        if i not in self._row:
+            raise NotFoundError(f"no goal view for unshuffle frame {i}")
+        return self._row[i]
+
+    def rgb(self, i: int) -> np.ndarray:
+        return np.asarray(self._views.rgb(self._r(i)))
+
+    def depth_m(self, i: int) -> np.ndarray:
+        return np.asarray(self._views.depth_m(self._r(i)), dtype=np.float32)
+
+    def alpha(self, i: int) -> np.ndarray:
+        return np.asarray(self._views.alpha(self._r(i)), dtype=np.float32)
 
 
 def point_splat_goal_views(

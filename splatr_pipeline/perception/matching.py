@@ -55,12 +55,14 @@ MATCHERS: dict[str, Callable[[np.ndarray, float], list[tuple[int, int, float]]]]
 
 def match_kind(
     displacement_m: float,
-    overlap: float,
+    gap_m: float,
     *,
     open_max_displacement_m: float,
-    open_min_overlap: float,
+    open_max_gap_m: float,
 ) -> str:
-    """ "open" when the pair sits in place (an openness change), else "move"."""
-    if displacement_m < open_max_displacement_m or overlap > open_min_overlap:
+    """ "open" when the pair sits in place (an openness change: a drawer or door front and the
+    place it left touch each other), else "move". In place: the clouds come within
+    ``open_max_gap_m`` of each other and the centroids within ``open_max_displacement_m``."""
+    if gap_m < open_max_gap_m and displacement_m < open_max_displacement_m:
         return "open"
     return "move"

@@ -42,8 +42,10 @@ def _hash(cfg: Any) -> str:
     return config_hash(asdict(cfg))
 
 
-def _frames(n_obs: int, n_goal: int, stride: int) -> np.ndarray:
-    return np.arange(0, min(n_obs, n_goal), max(1, stride), dtype=np.int32)
+def _frames(n_obs: int, goal: Any, stride: int) -> np.ndarray:
+    """Unshuffle frames with a goal view, every ``stride``-th."""
+    have = [f for f in goal.frames if 0 <= f < n_obs]
+    return np.asarray(have[:: max(1, stride)], dtype=np.int32)
 
 
 def _goal_depth(goal: Any, i: int, min_alpha: float) -> np.ndarray:
@@ -60,7 +62,7 @@ def run_features(ctx: Any) -> None:
     t0 = time.perf_counter()
     rec = ctx.episode.open_recording("unshuffle")
     goal = open_goal_views(ctx.input_dir("render"))
-    frames = _frames(len(rec), len(goal), cfg.frame_stride)
+    frames = _frames(len(rec), goal, cfg.frame_stride)
     # an explicit profile is taken as asked (each stage then fails on its own missing model);
     # "auto" looks for every foundation model at its default place
     profile = (
@@ -477,7 +479,7 @@ def run_nodes(ctx: Any) -> None:
     support = [1.0] * len(built)
     if min_support > 0 and built:
         stride = int(fmeta["config"].get("frame_stride", 1))
-        frames = [int(f) for f in _frames(len(rec), len(goal), stride)]
+        frames = [int(f) for f in _frames(len(rec), goal, stride)]
         support = node_support(
             built, regions, rec, goal, frames, min_alpha, dilate_px=2, tol_m=cfg.support_tol_m
         )
@@ -686,11 +688,12 @@ def run_match(ctx: Any) -> None:
         pb_ = np.asarray(b["points"], np.float32).reshape(-1, 3)
         disp = float(np.linalg.norm(np.asarray(a["centroid"]) - np.asarray(b["centroid"])))
         ov = geometry.overlap(pa_, pb_, cfg.overlap_radius_m)
+        gap = geometry.gap(pa_, pb_)
         kind = matching.match_kind(
             disp,
-            ov,
+            gap,
             open_max_displacement_m=cfg.open_max_displacement_m,
-            open_min_overlap=cfg.open_min_overlap,
+            open_max_gap_m=cfg.open_max_gap_m,
         )
         out.append(
             {
@@ -699,6 +702,7 @@ def run_match(ctx: Any) -> None:
                 "similarity": s,
                 "displacement_m": disp,
                 "overlap": ov,
+                "gap_m": gap,
                 "current_node_id": a["node_id"],
                 "goal_node_id": b["node_id"],
                 "current_centroid": a["centroid"],

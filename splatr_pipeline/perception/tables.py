@@ -94,6 +94,7 @@ MATCHES = TableSpec(
             ("similarity", pa.float32()),
             ("displacement_m", pa.float32()),  # distance of the two centroids
             ("overlap", pa.float32()),  # point-cloud overlap of the two nodes
+            ("gap_m", pa.float32()),  # closest distance between the two clouds
             ("current_node_id", pa.int32()),
             ("goal_node_id", pa.int32()),
             ("current_centroid", VEC3),

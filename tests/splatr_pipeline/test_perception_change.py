@@ -125,9 +125,9 @@ def test_matchers_hungarian_beats_greedy_and_respect_threshold():
     assert matching.hungarian(sim, 0.86) == [(0, 0, 0.9)]
     assert matching.hungarian(np.zeros((0, 3)), 0.6) == []
     kind = matching.match_kind
-    assert kind(0.05, 0.0, open_max_displacement_m=0.12, open_min_overlap=0.3) == "open"
-    assert kind(1.0, 0.5, open_max_displacement_m=0.12, open_min_overlap=0.3) == "open"
-    assert kind(1.0, 0.0, open_max_displacement_m=0.12, open_min_overlap=0.3) == "move"
+    assert kind(0.2, 0.01, open_max_displacement_m=0.6, open_max_gap_m=0.05) == "open"
+    assert kind(0.2, 0.3, open_max_displacement_m=0.6, open_max_gap_m=0.05) == "move"
+    assert kind(1.0, 0.01, open_max_displacement_m=0.6, open_max_gap_m=0.05) == "move"
 
 
 def test_masks_png_round_trip_central_pixel_and_grabcut():
