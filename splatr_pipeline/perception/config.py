@@ -171,7 +171,7 @@ class NodesConfig(_ProfileOptions):
     geo_tau: float = 0.45
     geo_nn_radius_m: float = 0.04
     geo_min_views: int = 2
-    geo_min_support: float = 0.4
+    geo_min_support: float = 0.25
     geo_centroid_gate: float = 0.5  # merge only if centroids are closer than gate·mean size + 5 cm
 
 
