@@ -78,12 +78,21 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     results = [run(s, args.frames, args.repeats) for s in (224, 448)]
-    print(json.dumps({
-        "bench": "recording_io",
-        "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()},
-        "scene": "smooth synthetic RGB-D (rendered-looking); JPEG previews in the MCAP included",
-        "results": results,
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "bench": "recording_io",
+                "machine": {
+                    "cpus": os.cpu_count(),
+                    "platform": platform.platform(),
+                    "python": platform.python_version(),
+                },
+                "scene": "smooth synthetic RGB-D (rendered-looking); JPEG previews in the MCAP included",
+                "results": results,
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":
