@@ -222,6 +222,7 @@ class _ChunkWriter:
         self.suffix = "/".join("0" * (len(self.chunk_shape) - 1))
         self._buffers: dict[int, np.ndarray] = {}
         self._dirty: set[int] = set()
+        self._made: set[Path] = set()
 
     def put(self, index: int, row: np.ndarray) -> None:
         c, k = divmod(index, self.chunk_shape[0])
@@ -239,10 +240,16 @@ class _ChunkWriter:
             x = np.ascontiguousarray(x)
             data = self.blosc.encode(self.delta.encode(x) if self.delta is not None else x)
             path = self.dir / "c" / str(c) / self.suffix if self.suffix else self.dir / "c" / str(c)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f".{path.name}.tmp")
-            tmp.write_bytes(data)
-            os.replace(tmp, path)  # a rewritten multi-frame chunk is never half-written
+            if path.parent not in self._made:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                self._made.add(path.parent)
+            if self.chunk_shape[0] == 1:
+                # written once, before recording.json counts its frame durable
+                path.write_bytes(data)
+            else:
+                tmp = path.with_name(f".{path.name}.tmp")
+                tmp.write_bytes(data)
+                os.replace(tmp, path)  # a rewritten multi-frame chunk is never half-written
         self._dirty.clear()
         last = max(self._buffers, default=-1)
         for c in list(self._buffers):  # keep only the chunk that later frames still fill
