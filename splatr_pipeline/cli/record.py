@@ -8,6 +8,8 @@ from pathlib import Path
 
 import click
 
+from splatr_pipeline.cli.options import ai2thor_build_option
+
 
 @click.command()
 @click.option("--world", "world_name", default="mujoco", show_default=True, help="World backend.")
@@ -35,6 +37,7 @@ import click
     help="Also record the simulator's instance segmentation (ground truth, scoring only).",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print per-episode timings as JSON lines.")
+@ai2thor_build_option
 def record(
     world_name: str,
     episodes: str,

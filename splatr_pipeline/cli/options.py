@@ -1,0 +1,29 @@
+"""Click options shared by several commands."""
+
+from __future__ import annotations
+
+import os
+
+import click
+
+
+def _set_ai2thor_build(ctx: click.Context, param: click.Parameter, value: str | None) -> None:
+    if value:
+        from pathlib import Path
+
+        from splatr_data.errors import ConfigError
+
+        if not Path(value).exists():
+            raise ConfigError(f"--ai2thor-build {value}: no such file or folder")
+        os.environ["SPLATR_AI2THOR_BUILD"] = str(Path(value).resolve())
+
+
+ai2thor_build_option = click.option(
+    "--ai2thor-build",
+    type=click.Path(),
+    default=None,
+    expose_value=False,
+    callback=_set_ai2thor_build,
+    help="A local AI2-THOR Unity build (executable or folder) for --world ai2thor; "
+    "same as $SPLATR_AI2THOR_BUILD.",
+)
