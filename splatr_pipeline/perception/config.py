@@ -203,7 +203,7 @@ class MatchConfig(_ProfileOptions):
     method: str = "hungarian"  # "hungarian" | "greedy"
     min_similarity: float = 0.6
     open_max_displacement_m: float = 0.6
-    open_max_gap_m: float = 0.05
+    open_max_gap_m: float = 0.15
     overlap_radius_m: float = 0.03
     geo_colour_weight: float = 0.6
     geo_min_similarity: float = 0.45

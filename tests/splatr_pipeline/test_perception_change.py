@@ -148,3 +148,17 @@ def test_masks_png_round_trip_central_pixel_and_grabcut():
     out = masks.grabcut_refine(rgb, prior, (18, 8, 53, 32), margin_px=2, iters=3)
     iou = (out & m).sum() / (out | m).sum()
     assert iou > 0.9
+
+
+def test_goal_views_are_addressed_by_unshuffle_frame():
+    from splatr_data.errors import NotFoundError
+    from splatr_pipeline.perception.goal_views import ArrayGoalViews, FrameIndexedGoalViews
+
+    rgb = np.arange(3)[:, None, None, None] * np.ones((3, 4, 5, 3), np.uint8)
+    rows = ArrayGoalViews(rgb, np.ones((3, 4, 5), np.float32))
+    rows.frame_index = [4, 8, 12]  # the render stage's layout: row r holds unshuffle frame 4r+4
+    views = FrameIndexedGoalViews(rows)
+    assert views.frames == [4, 8, 12] and int(views.rgb(8)[0, 0, 0]) == 1
+    assert views.alpha(12).dtype == np.float32
+    with pytest.raises(NotFoundError):
+        views.depth_m(5)
