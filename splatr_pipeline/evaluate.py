@@ -443,6 +443,8 @@ class EvalOptions:
     preset: str = "auto"
     show_progress: bool = True
     top_views: bool = False
+    #: execute again even where a current result exists (e.g. after changing the executor)
+    reexecute: bool = False
     #: stage name -> config overrides (``--set STAGE.FIELD=VALUE``)
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
 
@@ -532,7 +534,7 @@ def evaluate(
                 ),
             )
             ep = dataset.episode(eid)
-            if _result_current(ep, options, runs):
+            if not options.reexecute and _result_current(ep, options, runs):
                 if on_episode:
                     on_episode(eid, "done")
                 continue

@@ -36,6 +36,9 @@ import click
     "--device", default="auto", show_default=True, type=click.Choice(["auto", "cpu", "cuda"])
 )
 @click.option(
+    "--reexecute", is_flag=True, help="Execute again where a result exists (stages stay cached)."
+)
+@click.option(
     "--set",
     "settings",
     multiple=True,
@@ -51,6 +54,7 @@ def eval_command(
     budget_name: str,
     device: str,
     preset: str,
+    reexecute: bool,
     settings: tuple[str, ...],
 ) -> None:
     """Record, process and execute EPISODES into --out (resuming); print the paper's table."""
@@ -95,6 +99,7 @@ def eval_command(
         device=device,
         preset=preset,
         overrides=_parse_set(settings),
+        reexecute=reexecute,
     )
     table = evaluate(ds, specs, options, on_episode=on_episode)
     bar.close()

@@ -249,21 +249,20 @@ class Rearranger:
         self._place(dst, out)
 
     def _place(self, dst: np.ndarray, out: MatchOutcome) -> None:
-        """Stand where the goal point is in reach and in view; drop with snap there. Where the
-        snap's preconditions fail (not reached, hidden) or the drop does, put the object on the
-        surface at the goal point; if nothing works, put it down to free the hand."""
-        self.nav.go_to_view(
-            dst, max_steps=self.config.max_nav_steps, reach_m=self.config.place_max_dist_m
-        )
-        self._check_budget()
-        cam = np.asarray(self.obs.T_world_cam)[:3, 3]
-        reachable = float(np.linalg.norm(dst - cam)) <= self.world.settings.reach_m
-        if reachable and self.nav.in_view(dst):
-            res = self.act(Action(ActionKind.DROP))
-            if res.success and self.world.held_object is None:
-                out.placed, out.place_mode, out.status = True, "snap", "placed"
-                return
-            out.message = res.message
+        """Stand where the goal point is in reach and in view (other spots on retries) and drop
+        with snap there. Where no view meets the snap's preconditions or the drop fails, put the
+        object on the surface at the goal point; if nothing works, put it down to free the hand."""
+        reach = self.world.settings.reach_m - 0.02
+        for _pixels in self.views(dst):
+            out.views_tried += 1
+            cam = np.asarray(self.obs.T_world_cam)[:3, 3]
+            if float(np.linalg.norm(dst - cam)) <= reach and self.nav.in_view(dst):
+                res = self.act(Action(ActionKind.DROP))
+                if res.success and self.world.held_object is None:
+                    out.placed, out.place_mode, out.status = True, "snap", "placed"
+                    return
+                out.message = res.message
+                break
         uv, _ = project(dst[None], self.obs.T_world_cam, self.obs.intrinsics)
         tries = [(float(np.clip(uv[0, 0], 0, 1)), float(np.clip(uv[0, 1], 0, 1)), dst)]
         tries += [(u, v, None) for u, v in self.pixels_on(dst)]
