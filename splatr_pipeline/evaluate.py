@@ -26,7 +26,7 @@ import numpy as np
 
 from splatr_data.dataset import Dataset, EpisodeStore
 from splatr_data.errors import ConfigError
-from splatr_data.io import atomic_write_json
+from splatr_data.io import atomic_write_json, read_json
 from splatr_data.types import EpisodeSpec, ObjectState, StepBudget
 from splatr_pipeline.execute.results import EpisodeResult, has_result, read_result
 
@@ -34,6 +34,8 @@ log = logging.getLogger(__name__)
 
 TABLE_JSON = "table.json"
 TABLE_MD = "table.md"
+#: per episode, how long recording took when ``splatr eval`` recorded it
+RECORD_SECONDS = "record_seconds.json"
 
 CAUSES = (
     "missed detection",
@@ -302,7 +304,14 @@ def build_table(
         r = read_result(ep.results_dir)
         results.append(r)
         metrics.append(EpisodeMetrics.from_dict(r.metrics))
-        timing = {**(extra_seconds or {}).get(eid, {}), **stage_seconds(ep), "execute": r.seconds}
+        rec_p = ep.results_dir / RECORD_SECONDS
+        recorded = read_json(rec_p, "record timing") if rec_p.is_file() else {}
+        timing = {
+            **recorded,
+            **(extra_seconds or {}).get(eid, {}),
+            **stage_seconds(ep),
+            "execute": r.seconds,
+        }
         for k, v in timing.items():
             secs.setdefault(k, []).append(v)
         failures += analyse_episode(
@@ -519,6 +528,9 @@ def evaluate(
                 t0 = time.perf_counter()
                 record_episode(world, spec, dataset, progress=on_record_step)
                 extra[eid]["record"] = time.perf_counter() - t0
+                ep = dataset.episode(eid)
+                ep.results_dir.mkdir(parents=True, exist_ok=True)
+                atomic_write_json(ep.results_dir / RECORD_SECONDS, {"record": extra[eid]["record"]})
             if on_episode:
                 on_episode(eid, "process")
             t0 = time.perf_counter()
