@@ -6,12 +6,12 @@ import math
 
 import numpy as np
 import pytest
-from agent_boxworld import living_room
 from scipy import ndimage
 
 from recorders.agent import MAP_FILENAME, Navigator, OccupancyMap, explore
 from recorders.protocol import WorldSettings
 from splatr_data.types import ActionKind
+from tests.recorders.agent_boxworld import living_room
 
 
 def _run(settings: WorldSettings, budget: int = 250):

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from agent_boxworld import Box, BoxWorld, living_room, room_boxes
 
 from recorders.agent.mapping import (
     MapConfig,
@@ -18,6 +17,7 @@ from recorders.agent.mapping import (
 from recorders.protocol import WorldSettings
 from splatr_data.errors import CorruptFileError, FormatVersionError, NotFoundError
 from splatr_data.types import CameraIntrinsics
+from tests.recorders.agent_boxworld import Box, BoxWorld, living_room, room_boxes
 
 
 def _look_down_T(height: float, pitch_deg: float) -> np.ndarray:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from agent_boxworld import living_room
 
 from recorders.agent import MAP_FILENAME, OccupancyMap
 from recorders.protocol import WorldSettings
@@ -14,6 +13,7 @@ from splatr_data.errors import OverwriteError
 from splatr_data.ground_truth import GroundTruthReader
 from splatr_data.types import STAGES, EpisodeSpec, StepBudget
 from splatr_data.verify import verify_dataset
+from tests.recorders.agent_boxworld import living_room
 
 
 def _spec(budget: StepBudget | None = None) -> EpisodeSpec:
