@@ -204,6 +204,13 @@ class Rearranger:
         self._match_id = mid
         start = self.steps
         out = MatchOutcome(mid, kind, status="skipped")
+        cam_z = float(self.nav.pose.z)
+        top = max(float(match["current_centroid"][2]), float(match["goal_centroid"][2]))
+        if top > cam_z + self.config.max_above_camera_m:
+            # nothing is picked from or put on the ceiling: a node up there is a render artefact
+            out.message = f"node {top:.2f} m high, above the agent's reach; skipped"
+            self._match_id = None
+            return out
         try:
             if kind == "open":
                 self._open(match, out)

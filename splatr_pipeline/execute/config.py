@@ -24,6 +24,8 @@ class ExecuteConfig:
     object_radius_m: float = 0.12
     #: the same for openable parts (drawer fronts, doors are larger)
     openable_radius_m: float = 0.3
+    #: matches with a node higher than this above the camera are skipped (ceiling artefacts)
+    max_above_camera_m: float = 0.4
     #: steps one walk to a view may take
     max_nav_steps: int = 80
     #: horizons the agent may use (positive looks down), in steps of the world's look angle
