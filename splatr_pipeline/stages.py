@@ -106,7 +106,7 @@ STAGES: list[StageSpec] = [
     StageSpec(
         "nodes",
         "1",
-        ("recording:unshuffle", "render", "features", "detect"),
+        ("recording:unshuffle", "recording:walkthrough", "render", "features", "detect"),
         "splatr_pipeline.perception.config:NodesConfig",
         "splatr_pipeline.perception.stages:run_nodes",
         "merge regions across frames into object nodes with world point clouds",

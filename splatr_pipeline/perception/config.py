@@ -137,10 +137,10 @@ class DetectConfig(_ProfileOptions):
     allow_random_weights: bool = False
     batch_size: int = 32
     # geometric profile
-    geo_depth_abs_m: float = 0.02  # residual threshold = abs + rel * rendered depth
-    geo_depth_rel: float = 0.008
+    geo_depth_abs_m: float = 0.04  # residual threshold = abs + rel * rendered depth
+    geo_depth_rel: float = 0.015
     geo_delta_e: float = 18.0  # CIELAB ΔE76 that, with half the depth threshold, marks a change
-    geo_align_px: int = 1  # tolerated render/observation misalignment (px)
+    geo_align_px: int = 2  # tolerated render/observation misalignment (px); splat edges blur
     geo_open_px: int = 1  # binary opening radius (removes thin misalignment bands)
     geo_min_area_px: int = 8
     geo_min_bbox_side_px: int = 2  # a drawer pulled out 12 cm at 4 m is a 4 px high sliver
@@ -172,6 +172,10 @@ class NodesConfig(_ProfileOptions):
     geo_nn_radius_m: float = 0.04
     geo_min_views: int = 2
     geo_min_support: float = 0.25
+    # the walkthrough's depth must confirm goal nodes and see through current nodes (no GT)
+    geo_walkthrough_check: bool = True
+    geo_walkthrough_tol_m: float = 0.03
+    geo_walkthrough_min_score: float = 0.7
     geo_centroid_gate: float = 0.5  # merge only if centroids are closer than gate·mean size + 5 cm
 
 

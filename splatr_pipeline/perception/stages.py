@@ -408,6 +408,48 @@ def node_support(
     return [float(h / s) if s else 0.0 for h, s in zip(hit, seen)]
 
 
+def walkthrough_consistency(
+    built: list[_Node], walkthrough: Any, *, tol_m: float = 0.03, n_points: int = 300
+) -> list[float]:
+    """Check nodes against the walkthrough's own depth (the goal state as the agent saw it, the
+    data the splat was trained on; not ground truth). For each node point and walkthrough view
+    that sees its pixel: *confirmed* when the view's surface is at the point (±tol), *carved*
+    when the view sees beyond it. A goal-side node must be confirmed (the object was there), a
+    current-side node carved (it was not). Returns the fitting share per node; 1.0 when fewer
+    than 20 point-views decide (no evidence either way)."""
+    K, poses = walkthrough.intrinsics, walkthrough.poses()
+    samples = [geometry.cap_points(n.points, n_points) for n in built]
+    owner = np.concatenate([np.full(len(p), k) for k, p in enumerate(samples)])
+    pts = np.concatenate(samples)
+    confirmed = np.zeros(len(built))
+    carved = np.zeros(len(built))
+    for f in range(len(walkthrough)):
+        d = walkthrough.depth_m(f)
+        uv, z = geometry.project(pts, K, poses[f])
+        u = np.floor(uv[:, 0]).astype(int)
+        v = np.floor(uv[:, 1]).astype(int)
+        ok = (z > 0.1) & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+        if not ok.any():
+            continue
+        dz = d[v[ok], u[ok]]
+        good = dz > 0
+        tol = tol_m + 0.01 * z[ok]
+        conf = good & (np.abs(dz - z[ok]) < tol)
+        carv = good & (dz > z[ok] + tol)
+        confirmed += np.bincount(owner[ok][conf], minlength=len(built))
+        carved += np.bincount(owner[ok][carv], minlength=len(built))
+    out = []
+    for k, n in enumerate(built):
+        total = confirmed[k] + carved[k]
+        if total < 20:
+            out.append(1.0)
+        elif n.side == "goal":
+            out.append(float(confirmed[k] / total))
+        else:
+            out.append(float(carved[k] / total))
+    return out
+
+
 def run_nodes(ctx: Any) -> None:
     from splatr_data.tables import read_table, write_table
 
@@ -483,11 +525,20 @@ def run_nodes(ctx: Any) -> None:
         support = node_support(
             built, regions, rec, goal, frames, min_alpha, dilate_px=2, tol_m=cfg.support_tol_m
         )
+    wt_score = [1.0] * len(built)
+    if geo and cfg.geo_walkthrough_check and built and ctx.episode.has_recording("walkthrough"):
+        wt_score = walkthrough_consistency(
+            built, ctx.episode.open_recording("walkthrough"), tol_m=cfg.geo_walkthrough_tol_m
+        )
     rows = []
     for k, n in enumerate(built):
         n_views = len(set(n.frames))
         _, bf, bbox, mpng = n.best
-        kept = n_views >= min_views and support[k] >= min_support
+        kept = (
+            n_views >= min_views
+            and support[k] >= min_support
+            and wt_score[k] >= cfg.geo_walkthrough_min_score
+        )
         rows.append(
             {
                 "node_id": k,
@@ -512,6 +563,8 @@ def run_nodes(ctx: Any) -> None:
                     f"seen in {n_views} < {min_views} frames"
                     if n_views < min_views
                     else f"support {support[k]:.2f} < {min_support}"
+                    if support[k] < min_support
+                    else f"walkthrough consistency {wt_score[k]:.2f}"
                 ),
                 "duplicate_of": -1,
             }
