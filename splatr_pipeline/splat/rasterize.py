@@ -465,6 +465,7 @@ def rasterize_torch(
         "height": height,
         "tile_size": tile_size,
         "n_cameras": viewmats.shape[0],
+        "gaussian_ids": None,  # unpacked layout, as gsplat's meta with packed=False
         "n_pairs": n_pairs,
     }
     return _finish(render, alphas, render_mode), alphas, meta

@@ -62,7 +62,7 @@ class TrainConfig:
     prune_opacity: float = 0.005
     refine_start: int = 500
     refine_stop_frac: float = 0.7  # densify until this share of the steps
-    reset_every: int = 3000
+    reset_every: int = 0  # DefaultStrategy opacity reset period; 0 = never (short schedules)
     mcmc_cap_mult: float = 2.0
     seed: int = 0
 
@@ -449,7 +449,7 @@ def _make_strategy(name: str, cfg: TrainConfig, scene_scale: float, params: Any,
         s = DefaultStrategy(
             refine_start_iter=min(cfg.refine_start, stop),
             refine_stop_iter=stop,
-            reset_every=cfg.reset_every,
+            reset_every=cfg.reset_every if cfg.reset_every > 0 else 10 * cfg.steps + 1,
             refine_every=100,
         )
     else:
@@ -537,8 +537,9 @@ def train_splat(
     done_steps = 0
     if device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats()
+    cuda = device.startswith("cuda")
+    t0 = time.perf_counter()
     for step in range(cfg.steps):
-        t0 = time.perf_counter()
         pick = tid[torch.randint(len(train_ids), (cfg.batch_size,), generator=gen).to(device)]
         rgb, dep, _alpha, meta = render(
             params, views.viewmats[pick], views.Ks[pick], views.width, views.height, backend,
@@ -551,9 +552,9 @@ def train_splat(
         loss = (1 - cfg.ssim_lambda) * l1 + cfg.ssim_lambda * (1 - ssim(rgb, gt))
         if cfg.depth_weight > 0:
             gd = views.depth_m[pick]
-            valid = gd > 0
-            if bool(valid.any()):
-                loss = loss + cfg.depth_weight * (dep - gd).abs()[valid].mean()
+            valid = (gd > 0).to(dep.dtype)  # masked mean without a host sync
+            derr = ((dep - gd).abs() * valid).sum() / valid.sum().clamp_min(1.0)
+            loss = loss + cfg.depth_weight * derr
         loss.backward()
         if isinstance(strategy, _GsplatStrategy):
             strategy.step_post_backward(
@@ -565,13 +566,18 @@ def train_splat(
         if isinstance(strategy, _PruneStrategy):
             strategy.step_post_backward(params, optimizers, step)
         optimizers["means"].param_groups[0]["lr"] *= gamma
-        if device.startswith("cuda"):
-            torch.cuda.synchronize()
-        train_s += time.perf_counter() - t0
         done_steps = step + 1
         if progress is not None:
             progress.update(1)
-        if cfg.eval_every and held_ids and (done_steps % cfg.eval_every == 0):
+        at_eval = bool(cfg.eval_every and held_ids and done_steps % cfg.eval_every == 0)
+        # the GPU runs ahead of Python; the clock is read only at sync points
+        if not cuda or at_eval or cfg.max_seconds or done_steps == cfg.steps:
+            if cuda:
+                torch.cuda.synchronize()
+            now = time.perf_counter()
+            train_s += now - t0
+            t0 = now
+        if at_eval:
             ev = evaluate(params, views, held_ids, backend)
             assert ev is not None
             history.append(
@@ -580,6 +586,7 @@ def train_splat(
             )  # fmt: skip
             if seconds_to_target is None and ev.psnr_db >= cfg.target_psnr:
                 seconds_to_target, step_to_target = train_s, done_steps
+            t0 = time.perf_counter()  # evaluation is off the clock
         if cfg.max_seconds and train_s >= cfg.max_seconds:
             break
 

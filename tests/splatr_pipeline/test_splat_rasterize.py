@@ -39,7 +39,7 @@ def scene(n: int, width: int, height: int, n_cams: int = 2, seed: int = 0):
 
 def weighted_loss(rc, ra, seed=1):
     g = torch.Generator().manual_seed(seed)
-    w = torch.rand(*rc.shape[:-1], 5, generator=g)
+    w = torch.rand(*rc.shape[:-1], 5, generator=g).to(rc.device)
     return (
         (rc[..., :3] * w[..., :3]).sum()
         + 0.1 * (rc[..., 3] * w[..., 3]).sum()
