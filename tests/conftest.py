@@ -11,6 +11,15 @@ import pytest
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
+# torch's compiler stack must load before MuJoCo's GL libraries: the other order segfaults on this
+# Mesa (torch._dynamo -> triton after EGL). The suite mixes both in one process, as `splatr eval`
+# and `splatr demo` do (they call splatr_pipeline.evaluate.preload_torch for the same reason).
+try:
+    import torch  # noqa: F401
+    import torch._dynamo  # noqa: F401
+except ImportError:
+    pass
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 
