@@ -15,7 +15,7 @@ os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 # Mesa (torch._dynamo -> triton after EGL). The suite mixes both in one process, as `splatr eval`
 # and `splatr demo` do (they call splatr_pipeline.evaluate.preload_torch for the same reason).
 try:
-    import torch  # noqa: F401
+    import torch
     import torch._dynamo  # noqa: F401
 except ImportError:
     pass
