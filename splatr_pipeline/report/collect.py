@@ -62,11 +62,17 @@ def _goal_views(ep: EpisodeStore):
     if d is None:
         return None
     try:
-        from splatr_pipeline.splat.render import read_goal_views
+        from splatr_pipeline.perception.goal_views import open_goal_views
 
-        return read_goal_views(d)
+        return open_goal_views(d)
     except (ImportError, DataError, OSError) as exc:
-        log.warning("goal renders unreadable: %s", exc)
+        first = exc
+    try:
+        from splatr_pipeline.splat.goal_views import GoalViews
+
+        return GoalViews(d)
+    except (ImportError, DataError, OSError) as exc:
+        log.warning("goal renders unreadable: %s; %s", first, exc)
         return None
 
 

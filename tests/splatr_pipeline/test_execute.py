@@ -161,10 +161,9 @@ def test_budget_stops_execution(world, episode):
 
 
 def test_report_of_an_executed_episode_is_valid(world, episode, tmp_path):
-    from tests.splatr_pipeline.test_report import assert_valid_self_contained
-
     from splatr_pipeline.execute.run import execute_episode
     from splatr_pipeline.report.collect import write_report
+    from tests.splatr_pipeline.test_report import assert_valid_self_contained
 
     ds, eid = episode
     execute_episode(
