@@ -70,7 +70,7 @@ def render_ms(g, poses, K, width, height, device, backend, reps: int = 3) -> dic
                     torch.cuda.synchronize()
                 if r:
                     times.append(1000 * (time.perf_counter() - t0))
-    return {"render_ms_per_frame_median": statistics.median(times), "n_frames": len(vm)}
+    return {"render_ms_per_frame_median": statistics.median(times), "n_render_frames": len(vm)}
 
 
 def write_png(path: Path, g, rec, rgb, poses, cfg, device, backend) -> None:

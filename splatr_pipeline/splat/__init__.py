@@ -1,7 +1,9 @@
 """Goal splat: point cloud, Gaussian splat training, goal-view rendering, 3DGS PLY export.
 
-Modules: ``rasterize`` (differentiable rasterizer, torch and gsplat backends), ``ply`` (standard
-3DGS PLY), ``scene`` (Gaussian parameters + initialisation), ``train`` (trainer and presets),
-``stages`` (the ``pointcloud``, ``splat`` and ``render`` offline stages), ``goal_views`` (reader of
-the render stage's output). Importing this package imports no torch.
+Modules: ``rasterize`` (differentiable rasterizer shaped like gsplat's ``rasterization``; torch
+and gsplat backends; a dense reference), ``ply`` (standard 3DGS PLY), ``pointcloud``
+(back-projection + voxels), ``train`` (initialisation, trainer, presets, metrics), ``stages``
+(the ``pointcloud``, ``splat`` and ``render`` offline stages), ``goal_views`` (reader/writer of
+the render stage's output, torch-free), ``synthetic`` (a ray-cast room for tests and benches).
+Importing this package imports no torch.
 """
