@@ -137,8 +137,8 @@ class DetectConfig(_ProfileOptions):
     allow_random_weights: bool = False
     batch_size: int = 32
     # geometric profile
-    geo_depth_abs_m: float = 0.04  # residual threshold = abs + rel * rendered depth
-    geo_depth_rel: float = 0.015
+    geo_depth_abs_m: float = 0.025  # residual threshold = abs + rel * rendered depth
+    geo_depth_rel: float = 0.01
     geo_delta_e: float = 18.0  # CIELAB ΔE76 that, with half the depth threshold, marks a change
     geo_align_px: int = 2  # tolerated render/observation misalignment (px); splat edges blur
     geo_open_px: int = 1  # binary opening radius (removes thin misalignment bands)
