@@ -55,6 +55,8 @@ def render_ms(g, poses, K, width, height, device, backend, reps: int = 3) -> dic
 
     from splatr_pipeline.splat.train import params_from_arrays, render
 
+    if not device.startswith("cuda"):
+        torch.set_num_threads(1)  # see TrainConfig.cpu_threads
     params = params_from_arrays(g, device)
     vm = torch.linalg.inv(torch.as_tensor(poses, dtype=torch.float64)).float().to(device)
     Ks = torch.as_tensor(K, dtype=torch.float32, device=device)[None]

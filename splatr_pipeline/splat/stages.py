@@ -200,6 +200,7 @@ class RenderConfig:
     batch: int = 4
     near_plane: float = 0.05
     min_alpha: float = 1e-3  # depth is 0 where the rendered alpha is below this
+    cpu_threads: int = 1  # torch CPU threads while rendering on CPU (0 = torch's default)
 
 
 def render_goal_arrays(
@@ -238,6 +239,7 @@ def render_goal_arrays(
 def run_render(ctx: Any) -> None:
     from splatr_data.recording import RecordingReader
     from splatr_pipeline.splat.goal_views import load_splat, write_goal_views
+    from splatr_pipeline.splat.train import cpu_threads
 
     cfg: RenderConfig = ctx.config
     rec = RecordingReader(ctx.input_dir(UNSHUFFLE))
@@ -245,10 +247,11 @@ def run_render(ctx: Any) -> None:
     K = rec.intrinsics
     t0 = time.perf_counter()
     bar = ctx.progress(len(rec), "render")
-    rgb, dep, alp = render_goal_arrays(
-        g, rec.poses(), K.K, K.width, K.height, ctx.device, cfg.backend, cfg.batch,
-        cfg.near_plane, cfg.min_alpha, progress=bar,
-    )  # fmt: skip
+    with cpu_threads(cfg.cpu_threads, ctx.device):
+        rgb, dep, alp = render_goal_arrays(
+            g, rec.poses(), K.K, K.width, K.height, ctx.device, cfg.backend, cfg.batch,
+            cfg.near_plane, cfg.min_alpha, progress=bar,
+        )  # fmt: skip
     bar.close()
     secs = time.perf_counter() - t0
     write_goal_views(Path(ctx.out_dir), rgb, dep, alp, list(range(len(rec))), K,

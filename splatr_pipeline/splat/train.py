@@ -16,6 +16,8 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -65,6 +67,9 @@ class TrainConfig:
     reset_every: int = 0  # DefaultStrategy opacity reset period; 0 = never (short schedules)
     mcmc_cap_mult: float = 2.0
     seed: int = 0
+    #: torch CPU threads while training on CPU (0 = torch's default). On a shared 2-core machine
+    #: 1 thread ran 10 steps in 0.7 s where 2 threads took 15 s (OpenMP oversubscription).
+    cpu_threads: int = 1
 
 
 PRESETS: dict[str, TrainConfig] = {
@@ -490,6 +495,22 @@ class TrainResult:
     history: list[dict[str, float]] = field(default_factory=list)
 
 
+@contextmanager
+def cpu_threads(n: int, device: str) -> Iterator[None]:
+    """Temporarily limit torch's intra-op CPU threads (only on CPU, only when n > 0)."""
+    import torch
+
+    if n <= 0 or device.startswith("cuda"):
+        yield
+        return
+    prev = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(prev)
+
+
 def train_splat(
     points: np.ndarray,
     colors: np.ndarray,
@@ -499,6 +520,18 @@ def train_splat(
     progress: Any = None,
 ) -> TrainResult:
     """Initialise from a coloured point cloud (world metres, rgb in [0,1]) and fit ``views``."""
+    with cpu_threads(cfg.cpu_threads, device):
+        return _train_splat(points, colors, views, cfg, device, progress)
+
+
+def _train_splat(
+    points: np.ndarray,
+    colors: np.ndarray,
+    views: Views,
+    cfg: TrainConfig,
+    device: str,
+    progress: Any,
+) -> TrainResult:
     import torch
 
     torch.manual_seed(cfg.seed)

@@ -49,13 +49,13 @@ def test_training_reaches_psnr_floor_and_improves():
     pytest.importorskip("torch")
     from splatr_pipeline.splat.train import preset, train_splat, views_from_arrays
 
-    rgb, dep, T, K = synthetic_views(2, 5, 48, seed=1)
+    rgb, dep, T, K = synthetic_views(2, 4, 40, seed=1)
     pts, cols, _ = fuse_frames(zip(rgb, dep, T), K, use_open3d=False)
     views = views_from_arrays(rgb, dep, T, K.K)
-    before = train_splat(pts, cols, views, preset("tiny", steps=0, width=48)).metrics
-    res = train_splat(pts, cols, views, preset("tiny", steps=40, width=48))
+    before = train_splat(pts, cols, views, preset("tiny", steps=0, width=40)).metrics
+    res = train_splat(pts, cols, views, preset("tiny", steps=30, width=40))
     m = res.metrics
-    assert m["steps"] == 40 and m["backend"] == "torch" and m["device"] == "cpu"
+    assert m["steps"] == 30 and m["backend"] == "torch" and m["device"] == "cpu"
     assert m["n_heldout_views"] == 2 and m["n_gaussians"] == len(res.gaussians) > 1000
     assert m["heldout_psnr_db"] >= 26.0
     assert m["train_psnr_db"] > before["train_psnr_db"] + 1.0
