@@ -326,6 +326,13 @@ class _Node:
         self.frames = [frame]
         self.best = (view_score, frame, bbox, mask_png)
         self._tree = None
+        self._extent = None
+
+    def extent(self) -> tuple[np.ndarray, float]:
+        """(centroid, size) of the points, cached until the next merge."""
+        if self._extent is None:
+            self._extent = (self.points.mean(0), _size(self.points))
+        return self._extent
 
     def tree(self):
         from scipy.spatial import cKDTree
@@ -343,6 +350,7 @@ class _Node:
             geometry.voxel_downsample(np.concatenate([self.points, pts]), voxel_m), max_points
         )
         self._tree = None
+        self._extent = None
         if view_score > self.best[0]:
             self.best = (view_score, frame, bbox, mask_png)
 
@@ -492,8 +500,8 @@ def run_nodes(ctx: Any) -> None:
             if n.side != r["side"]:
                 continue
             if gate > 0:
-                c_n = n.points.mean(0)
-                if np.linalg.norm(c_r - c_n) > gate * 0.5 * (size_r + _size(n.points)) + 0.05:
+                c_n, size_n = n.extent()
+                if np.linalg.norm(c_r - c_n) > gate * 0.5 * (size_r + size_n) + 0.05:
                     continue
             vis = float(d @ n.desc / max(np.linalg.norm(d) * np.linalg.norm(n.desc), 1e-8))
             spa = geometry.nn_ratio(pts, n.points, radius, n.tree()) if delta < 1 else 0.0
