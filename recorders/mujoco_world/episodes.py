@@ -233,7 +233,7 @@ def generate(
         k = int(sub.integers(1, 6))
         n_open = 0
         if room.openables:
-            n_open = int(sub.binomial(k, 0.3))
+            n_open = min(int(sub.binomial(k, 0.3)), len(room.openables))
         n_move = k - n_open
         movers = [str(x) for x in sub.choice(names, size=min(n_move, len(names)), replace=False)]
         openers = (
