@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from splatr_pipeline.cli.options import ai2thor_build_option
+
 
 @click.command("eval")
 @click.option("--world", "world_name", default="mujoco", show_default=True, help="World backend.")
@@ -46,6 +48,7 @@ import click
     help="Override a stage setting (as in `splatr process`).",
 )
 @click.option("--preset", default="auto", show_default=True, help="Splat preset: auto, demo, full.")
+@ai2thor_build_option
 def eval_command(
     world_name: str,
     episodes: str,

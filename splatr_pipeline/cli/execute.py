@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from splatr_pipeline.cli.options import ai2thor_build_option
+
 
 @click.command()
 @click.argument("dataset_path", metavar="DATASET", type=click.Path(path_type=Path))
@@ -20,6 +22,7 @@ import click
     type=click.Choice(["official", "splatr"]),
     help="Step budget (default: the one each episode was recorded with).",
 )
+@ai2thor_build_option
 def execute(
     dataset_path: Path, world_name: str, episodes: str | None, budget_name: str | None
 ) -> None:
