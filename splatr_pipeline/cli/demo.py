@@ -8,6 +8,8 @@ from pathlib import Path
 
 import click
 
+from splatr_pipeline.cli.options import budget_option, device_option, profile_option, set_option
+
 #: a fixed dev episode of the embedded world's small room (fast on a 2-core CPU)
 DEFAULT_EPISODE = "tiny__dev__0"
 
@@ -23,30 +25,10 @@ DEFAULT_EPISODE = "tiny__dev__0"
 )
 @click.option("--episode", "episode_id", default=DEFAULT_EPISODE, show_default=True)
 @click.option("--world", "world_name", default="mujoco", show_default=True)
-@click.option(
-    "--profile",
-    default="auto",
-    show_default=True,
-    type=click.Choice(["auto", "geometric", "foundation"]),
-    help="Perception profile (auto: foundation where its weights are present, else geometric).",
-)
-@click.option(
-    "--budget",
-    "budget_name",
-    default="official",
-    show_default=True,
-    type=click.Choice(["official", "splatr"]),
-)
-@click.option(
-    "--device", default="auto", show_default=True, type=click.Choice(["auto", "cpu", "cuda"])
-)
-@click.option(
-    "--set",
-    "settings",
-    multiple=True,
-    metavar="STAGE.FIELD=VALUE",
-    help="Override a stage setting (as in `splatr process`).",
-)
+@profile_option
+@budget_option
+@device_option
+@set_option
 @click.option("--preset", default="demo", show_default=True, help="Splat preset.")
 def demo(
     out: Path,

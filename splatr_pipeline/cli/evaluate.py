@@ -6,7 +6,13 @@ from pathlib import Path
 
 import click
 
-from splatr_pipeline.cli.options import ai2thor_build_option
+from splatr_pipeline.cli.options import (
+    ai2thor_build_option,
+    budget_option,
+    device_option,
+    profile_option,
+    set_option,
+)
 
 
 @click.command("eval")
@@ -19,34 +25,13 @@ from splatr_pipeline.cli.options import ai2thor_build_option
 @click.option(
     "--out", "out", required=True, type=click.Path(path_type=Path), help="Dataset folder."
 )
-@click.option(
-    "--profile",
-    default="auto",
-    show_default=True,
-    type=click.Choice(["auto", "geometric", "foundation"]),
-    help="Perception profile.",
-)
-@click.option(
-    "--budget",
-    "budget_name",
-    default="official",
-    show_default=True,
-    type=click.Choice(["official", "splatr"]),
-    help="Step budgets: official 250/500, splatr 1000/1500.",
-)
-@click.option(
-    "--device", default="auto", show_default=True, type=click.Choice(["auto", "cpu", "cuda"])
-)
+@profile_option
+@budget_option
+@device_option
 @click.option(
     "--reexecute", is_flag=True, help="Execute again where a result exists (stages stay cached)."
 )
-@click.option(
-    "--set",
-    "settings",
-    multiple=True,
-    metavar="STAGE.FIELD=VALUE",
-    help="Override a stage setting (as in `splatr process`).",
-)
+@set_option
 @click.option("--preset", default="auto", show_default=True, help="Splat preset: auto, demo, full.")
 @ai2thor_build_option
 def eval_command(

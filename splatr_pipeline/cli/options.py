@@ -27,3 +27,33 @@ ai2thor_build_option = click.option(
     help="A local AI2-THOR Unity build (executable or folder) for --world ai2thor; "
     "same as $SPLATR_AI2THOR_BUILD.",
 )
+
+
+profile_option = click.option(
+    "--profile",
+    default="auto",
+    show_default=True,
+    type=click.Choice(["auto", "geometric", "foundation"]),
+    help="Perception profile (auto: foundation where its weights are present, else geometric).",
+)
+
+budget_option = click.option(
+    "--budget",
+    "budget_name",
+    default="official",
+    show_default=True,
+    type=click.Choice(["official", "splatr"]),
+    help="Step budgets: official 250/500, splatr 1000/1500.",
+)
+
+device_option = click.option(
+    "--device", default="auto", show_default=True, type=click.Choice(["auto", "cpu", "cuda"])
+)
+
+set_option = click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="STAGE.FIELD=VALUE",
+    help="Override a stage setting (as in `splatr process`).",
+)
