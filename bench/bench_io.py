@@ -19,9 +19,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from splatr_data.recording import RecordingReader, RecordingWriter  # noqa: E402
-from splatr_data.types import CameraIntrinsics, Observation  # noqa: E402
-from tests.conftest import pose, smooth_frame  # noqa: E402
+from splatr_data.recording import RecordingReader, RecordingWriter
+from splatr_data.types import CameraIntrinsics, Observation
+from tests.conftest import pose, smooth_frame
 
 
 def dir_bytes(path: Path) -> dict[str, int]:

@@ -16,10 +16,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from splatr_data.dataset import Dataset  # noqa: E402
-from splatr_pipeline.evaluate import build_table  # noqa: E402
-from splatr_pipeline.execute.results import read_result  # noqa: E402
-from splatr_pipeline.metrics import EpisodeMetrics, aggregate  # noqa: E402
+from splatr_data.dataset import Dataset
+from splatr_pipeline.evaluate import build_table
+from splatr_pipeline.execute.results import read_result
+from splatr_pipeline.metrics import EpisodeMetrics, aggregate
 
 
 def expand(ids: str) -> list[str]:
