@@ -55,7 +55,7 @@ def run(size: int, frames: int, repeats: int) -> dict:
             sizes = dir_bytes(path)
             t0 = time.perf_counter()
             r = RecordingReader(path)
-            for f in r:
+            for _frame in r:
                 pass
             reads.append(frames / (time.perf_counter() - t0))
             t0 = time.perf_counter()

@@ -16,7 +16,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from splatr_data.types import Action, EpisodeSpec, Observation, ObjectState, StepResult
+from splatr_data.types import Action, EpisodeSpec, ObjectState, Observation, StepResult
 
 
 @dataclass(frozen=True)

@@ -51,4 +51,6 @@ def get_world(name: str) -> WorldEntry:
     try:
         return WORLDS[name]
     except KeyError:
-        raise ConfigError(f"unknown world {name!r}; known worlds: {', '.join(sorted(WORLDS))}") from None
+        raise ConfigError(
+            f"unknown world {name!r}; known worlds: {', '.join(sorted(WORLDS))}"
+        ) from None
