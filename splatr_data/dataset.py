@@ -41,7 +41,7 @@ from splatr_data.errors import (
     NotFoundError,
     OverwriteError,
 )
-from splatr_data.io import atomic_write_json, check_version, read_json
+from splatr_data.io import atomic_write_json, check_version, read_json, sha256_file
 from splatr_data.types import EpisodeSpec, ObjectState
 
 DATASET_KIND = "splatr.dataset"
@@ -255,8 +255,6 @@ class Dataset:
             size = sum(s for _, s in files.values())
             n_files = len(files)
         else:
-            from splatr_data.io import sha256_file
-
             content, size, n_files = sha256_file(path), path.stat().st_size, 1
         entry = {"kind": kind, "content_hash": content, "size": size, "n_files": n_files, **extra}
         if episode_id is not None:

@@ -8,7 +8,13 @@ from pathlib import Path
 
 import click
 
-from splatr_pipeline.cli.options import budget_option, device_option, profile_option, set_option
+from splatr_pipeline.cli.options import (
+    budget_option,
+    device_option,
+    parse_set,
+    profile_option,
+    set_option,
+)
 
 #: a fixed dev episode of the embedded world's small room (fast on a 2-core CPU)
 DEFAULT_EPISODE = "tiny__dev__0"
@@ -98,10 +104,9 @@ def demo(
                 timings[f"record {stage}"] = rec.wall_s
         else:
             console.print("recordings exist; reusing them")
-        from splatr_pipeline.cli.process import _parse_set
 
         options = ProcessOptions(
-            device=device, profile=profile, preset=preset, overrides=_parse_set(settings)
+            device=device, profile=profile, preset=preset, overrides=parse_set(settings)
         )
         for run in run_stages(ds, spec.episode_id, options):
             timings[run.stage] = run.seconds if not run.cached else 0.0

@@ -10,6 +10,7 @@ from splatr_pipeline.cli.options import (
     ai2thor_build_option,
     budget_option,
     device_option,
+    parse_set,
     profile_option,
     set_option,
 )
@@ -78,15 +79,13 @@ def eval_command(
         if phase == "done":
             bar.update(1)
 
-    from splatr_pipeline.cli.process import _parse_set
-
     options = EvalOptions(
         world=world_name,
         profile=profile,
         budget_name=budget_name,
         device=device,
         preset=preset,
-        overrides=_parse_set(settings),
+        overrides=parse_set(settings),
         reexecute=reexecute,
     )
     table = evaluate(ds, specs, options, on_episode=on_episode)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 
 import click
@@ -57,3 +58,21 @@ set_option = click.option(
     metavar="STAGE.FIELD=VALUE",
     help="Override a stage setting (as in `splatr process`).",
 )
+
+
+def parse_set(values: tuple[str, ...]) -> dict[str, dict[str, object]]:
+    """``--set splat.steps=500`` -> {"splat": {"steps": 500}} (values parsed as JSON if they can be)."""
+    from splatr_data.errors import ConfigError
+
+    out: dict[str, dict[str, object]] = {}
+    for item in values:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise ConfigError(f"--set {item!r}: expected STAGE.FIELD=VALUE")
+        lhs, raw = item.split("=", 1)
+        stage, name = lhs.split(".", 1)
+        try:
+            value: object = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        out.setdefault(stage, {})[name] = value
+    return out

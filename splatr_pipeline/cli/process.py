@@ -2,28 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
 
-
-def _parse_set(values: tuple[str, ...]) -> dict[str, dict[str, object]]:
-    """``--set splat.steps=500`` -> {"splat": {"steps": 500}} (values parsed as JSON if they can be)."""
-    from splatr_data.errors import ConfigError
-
-    out: dict[str, dict[str, object]] = {}
-    for item in values:
-        if "=" not in item or "." not in item.split("=", 1)[0]:
-            raise ConfigError(f"--set {item!r}: expected STAGE.FIELD=VALUE")
-        lhs, raw = item.split("=", 1)
-        stage, name = lhs.split(".", 1)
-        try:
-            value: object = json.loads(raw)
-        except json.JSONDecodeError:
-            value = raw
-        out.setdefault(stage, {})[name] = value
-    return out
+from splatr_pipeline.cli.options import parse_set
 
 
 @click.command()
@@ -92,7 +75,7 @@ def process(
     options = ProcessOptions(
         stages=stage_list,
         device=device,
-        overrides=_parse_set(settings),
+        overrides=parse_set(settings),
         profile=profile,
         preset=preset,
         force=force,
