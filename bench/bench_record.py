@@ -56,6 +56,11 @@ def main() -> None:
     ap.add_argument(
         "--sync-io", action="store_true", help="write frames in the loop, not in a worker thread"
     )
+    ap.add_argument(
+        "--per-episode",
+        action="store_true",
+        help="complete each episode before the next starts (no overlap of the last stage's close)",
+    )
     ap.add_argument("--out", type=Path, default=None, help="dataset folder (default: temporary)")
     ap.add_argument(
         "--grid", type=Path, default=None, help="write a PNG grid of walkthrough frames"
@@ -65,7 +70,7 @@ def main() -> None:
     from recorders.episodes import resolve_episodes
     from recorders.mujoco_world import MujocoWorld, probe
     from recorders.protocol import WorldSettings
-    from recorders.record import record_episode
+    from recorders.record import PendingStages, record_episode
     from splatr_data.dataset import Dataset
     from splatr_data.types import StepBudget
 
@@ -86,14 +91,28 @@ def main() -> None:
             with_segmentation=args.segmentation,
         )
     )
-    rows = []
     build_s = {}
+    results = []
+    pending = None if args.per_episode else PendingStages()
+    t_loop = 0.0
     for spec in specs:
         if spec.room not in build_s:
             t = time.perf_counter()
             world.episode(spec)  # builds the room and generates the episode (not recording)
             build_s[spec.room] = time.perf_counter() - t
-        res = record_episode(world, spec, ds, overwrite=True, background_io=not args.sync_io)
+        t = time.perf_counter()
+        results.append(
+            record_episode(
+                world, spec, ds, overwrite=True, background_io=not args.sync_io, pending=pending
+            )
+        )
+        t_loop += time.perf_counter() - t
+    if pending is not None:
+        t = time.perf_counter()
+        pending.wait()  # the last stages' recordings finish closing; counted as IO of them
+        t_loop += time.perf_counter() - t
+    rows = []
+    for spec, res in zip(specs, results):
         tot = res.totals()
         rows.append(
             {
@@ -115,7 +134,7 @@ def main() -> None:
     if args.grid is not None:
         frame_grid(ds.episode(specs[0].episode_id).open_recording("walkthrough"), args.grid)
     frames = sum(r["frames"] for r in rows)
-    wall = sum(r["wall_s"] for r in rows)
+    wall = t_loop
     sim = sum(r["sim_s"] for r in rows)
     io = sum(r["io_s"] for r in rows)
     agent = sum(r["agent_s"] for r in rows)
@@ -131,6 +150,8 @@ def main() -> None:
                 "budget": args.budget,
                 "segmentation": args.segmentation,
                 "background_io": not args.sync_io,
+                "pipelined_episodes": pending is not None,
+                "wall_s": wall,
                 "episodes": len(rows),
                 "frames": frames,
                 "frames_per_s": frames / wall,

@@ -22,6 +22,7 @@ import json
 import platform
 import socket
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -58,6 +59,10 @@ LAYOUT = {
 
 def _now_iso() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+#: serialises manifest updates between threads of one process (flock is per process)
+_MANIFEST_THREAD_LOCK = threading.RLock()
 
 
 class EpisodeStore:
@@ -223,7 +228,9 @@ class Dataset:
     def _manifest_locked(self) -> Iterator[dict[str, Any]]:
         lock_path = self.root / "meta" / ".manifest.lock"
         lock_path.parent.mkdir(parents=True, exist_ok=True)
-        with open(lock_path, "a") as lock:
+        # flock excludes other processes; threads of this one (a recording closing in the
+        # background while the next stage starts) are excluded by the thread lock
+        with _MANIFEST_THREAD_LOCK, open(lock_path, "a") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
             try:
                 manifest = self.manifest()

@@ -61,7 +61,7 @@ def record(
 
     from recorders.episodes import resolve_episodes
     from recorders.protocol import WorldSettings
-    from recorders.record import episode_complete, record_episode
+    from recorders.record import PendingStages, episode_complete, record_episode
     from recorders.registry import get_world
     from splatr_data.dataset import Dataset
     from splatr_data.errors import OverwriteError
@@ -94,16 +94,20 @@ def record(
     settings = None
     frames = 0
     total_steps = sum(s.budget.walkthrough + s.budget.unshuffle for s in todo)
+    results = []
     try:
-        with Progress(
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[rate]}"),
-            TimeElapsedColumn(),
-            transient=False,
-            disable=as_json,
-        ) as bar:
+        with (
+            PendingStages() as pending,
+            Progress(
+                TextColumn("[bold]{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("{task.fields[rate]}"),
+                TimeElapsedColumn(),
+                transient=False,
+                disable=as_json,
+            ) as bar,
+        ):
             task = bar.add_task("record", total=total_steps, rate="")
             done_steps = 0
             for spec in todo:
@@ -129,16 +133,20 @@ def record(
                         description=f"{_spec.episode_id} {stage}",
                     )
 
-                res = record_episode(world, spec, ds, overwrite=overwrite, progress=progress)
+                # the episode's last stage closes in the background while the next one records
+                res = record_episode(
+                    world, spec, ds, overwrite=overwrite, progress=progress, pending=pending
+                )
+                results.append(res)
                 # a stage that ended early (room covered) leaves its unused budget: count it done
                 done_steps += spec.budget.walkthrough + spec.budget.unshuffle
                 frames += res.frames
-                sim = res.totals()
                 rate = frames / max(bar.tasks[0].elapsed or 1e-9, 1e-9)
                 bar.update(task, completed=done_steps, rate=f"{rate:.1f} frames/s")
-                if as_json:
-                    click.echo(json.dumps(res.to_dict() | {"totals": sim}))
     finally:
         if world is not None:
             world.close()
+    if as_json:  # after every recording was closed and registered
+        for res in results:
+            click.echo(json.dumps(res.to_dict() | {"totals": res.totals()}))
     click.echo(f"recorded {len(todo)} episodes ({frames} frames) into {out}", err=True)

@@ -147,3 +147,40 @@ def test_cli_records_a_tiny_room_episode_and_the_dataset_verifies(tmp_path, caps
     assert main([*args, "--budget", "splatr"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--overwrite" in err
+
+
+def test_pipelined_episodes_are_all_registered_after_wait(tmp_path):
+    """Stages close in the background while the next records; after ``wait`` every recording is
+    closed, has its map and sits in the manifest (no update lost between the threads)."""
+    from recorders.record import PendingStages
+
+    world = living_room(WorldSettings(width=64, height=64))
+    ds = Dataset.create(tmp_path / "ds")
+    specs = [
+        EpisodeSpec(f"box__dev__{i}", "boxworld", "box", "dev", i, i, StepBudget(12, 12), 64, 64)
+        for i in range(3)
+    ]
+    with PendingStages() as pending:
+        results = [record_episode(world, s, ds, pending=pending) for s in specs]
+    manifest = ds.manifest()
+    for spec, res in zip(specs, results):
+        assert episode_complete(ds, spec)
+        for stage in STAGES:
+            rel = ds.episode(spec.episode_id).recording_dir(stage).relative_to(ds.root).as_posix()
+            assert manifest["artifacts"][rel]["kind"] == "recording"
+            st = res.stages[stage]
+            assert st.io_busy_s > 0 and st.io_s >= 0
+    assert verify_dataset(Dataset.open(tmp_path / "ds")).ok
+
+
+def test_background_writer_error_reaches_the_caller(tmp_path):
+    """A recording that cannot be opened in the worker raises in the loop, naming the folder."""
+    world = living_room(WorldSettings(width=64, height=64))
+    ds = Dataset.create(tmp_path / "ds")
+    spec = _spec(StepBudget(8, 8))
+    blocker = ds.episode(spec.episode_id).recording_dir("walkthrough")
+    blocker.parent.mkdir(parents=True, exist_ok=True)
+    blocker.write_text("a file where the recording folder goes")
+    with pytest.raises((OSError, FileExistsError, NotADirectoryError)):
+        record_episode(world, spec, ds)
+    assert blocker.read_text() == "a file where the recording folder goes"

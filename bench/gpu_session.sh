@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# GPU-machine batch for the lent device (see docs/splat/gpu.md): install the carried wheels, build
+# gsplat once, then run the named sections; every result lands as JSON/logs under $OUT.
+#
+#   bash bench/gpu_session.sh setup tests perception splat          # one call
+#   bash bench/gpu_session.sh setup scaling process:out/gpu_demo     # a second call
+#
+# Carry `.whl` (wheels the machine lacks: gsplat, zarr, numcodecs, donfig, google-crc32c, mcap,
+# mcap-protobuf-support, foxglove-schemas-protobuf, open_clip_torch, ftfy, wcwidth,
+# segment_anything) and the recordings the sections read (`.cache/splat_bench` for splat/scaling,
+# a recorded dataset for process:DATASET).
+set -u
+OUT=${OUT:-/tmp/gpu_out}
+mkdir -p "$OUT"
+ROOMS=.cache/splat_bench/rooms
+export PYTHONPATH="$PWD:/tmp/pylib${PYTHONPATH:+:$PYTHONPATH}"
+export TORCH_CUDA_ARCH_LIST=9.0 MAX_JOBS=$(nproc) HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1
+export TORCH_EXTENSIONS_DIR="$PWD/.torch_extensions"
+
+section() { echo "=== $1 $(date +%T)"; }
+
+for s in "$@"; do
+  case "$s" in
+  setup)
+    section setup
+    nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
+    python3 -m pip install --quiet --no-deps --target /tmp/pylib .whl/*.whl 2>&1 | tail -2
+    python3 - <<'EOF' | tee "$OUT/versions.txt"
+import importlib, torch
+print("torch", torch.__version__, "cuda", torch.version.cuda)
+for m in ("gsplat", "zarr", "mcap", "open_clip", "segment_anything", "cv2", "pyarrow", "scipy"):
+    try:
+        mod = importlib.import_module(m); print(m, getattr(mod, "__version__", "?"))
+    except Exception as e:
+        print(m, "MISSING", e)
+EOF
+    t0=$(date +%s.%N)
+    python3 -c "from gsplat.cuda._backend import _C; print('gsplat _C', _C is not None)" 2>&1 | tail -3
+    echo "gsplat_build_s $(echo "$(date +%s.%N) - $t0" | bc)" | tee -a "$OUT/versions.txt"
+    ;;
+  tests)
+    section tests
+    python3 -m pytest -q -m gpu -p no:cacheprovider \
+      tests/splatr_pipeline/test_splat_rasterize.py tests/splatr_pipeline/test_perception_models.py \
+      2>&1 | tail -15 | tee "$OUT/pytest_gpu.txt"
+    python3 bench/splat_parity.py --out "$OUT/parity.json" 2>&1 | tail -3
+    ;;
+  perception)
+    section perception
+    python3 bench/bench_perception.py --synthetic 2 --profile geometric --device cuda \
+      --out "$OUT/perception_geometric_cuda.json" 2>&1 | tail -3
+    python3 bench/bench_perception.py --synthetic 2 --profile foundation --random-weights \
+      --device cuda --sam vit_h --out "$OUT/perception_foundation_cuda.json" 2>&1 | tail -3
+    ;;
+  splat)
+    section splat
+    python3 bench/bench_splat.py --walkthrough $ROOMS/livingroom__dev__0/walkthrough \
+      $ROOMS/kitchen__dev__0/walkthrough $ROOMS/study__dev__0/walkthrough \
+      --unshuffle $ROOMS/livingroom__dev__0/unshuffle --preset full --device cuda \
+      --png "$OUT/goal_vs_walkthrough_gpu.png" --out "$OUT/bench_splat_full.json" 2>&1 | tail -8
+    ;;
+  scaling)
+    section scaling
+    python3 bench/bench_splat.py --walkthrough $ROOMS/livingroom__dev__0/walkthrough \
+      --preset full --device cuda --scaling --torch-compare-steps 300 \
+      --out "$OUT/bench_splat_scaling.json" 2>&1 | tail -8
+    ;;
+  process:*)
+    ds=${s#process:}
+    section "process $ds"
+    cp -r "$ds" /tmp/ds_gpu
+    /usr/bin/time -v python3 -m splatr_pipeline process /tmp/ds_gpu --device cuda \
+      --profile geometric --preset demo 2>&1 | tail -40 | tee "$OUT/process_gpu.txt"
+    python3 - <<'EOF' | tee "$OUT/process_gpu_stages.json"
+import json, pathlib
+rows = {}
+for p in pathlib.Path("/tmp/ds_gpu/episodes").rglob("stage.json"):
+    d = json.loads(p.read_text())
+    rows[d["stage"]] = d.get("seconds")
+print(json.dumps(rows, indent=1))
+EOF
+    ;;
+  *) echo "unknown section $s" ;;
+  esac
+done
+section done
