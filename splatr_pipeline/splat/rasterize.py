@@ -10,6 +10,9 @@ render_alphas [C,H,W,1], meta)``. Backends:
   skipped and a pixel finished once its transmittance would fall to 1e-4 (gsplat's rules).
   "ED" depth is sum(w·z) / sum(w), z the camera-frame depth of the Gaussian centre.
 - ``"gsplat"``: gsplat's CUDA rasterizer (imported lazily; JIT-compiles on first use).
+- ``"numba"``: a forward-only CPU twin of the torch backend compiled with numba
+  (:mod:`splatr_pipeline.splat.rasterize_cpu`); no gradients, for inference renders. Pick it with
+  :func:`resolve_render_backend`.
 
 ``rasterize_dense_reference()`` is a brute-force, per-Gaussian sequential compositor over every
 pixel (no tiles, no cumprod) used by tests to check the tiled compositor.
@@ -586,8 +589,19 @@ def rasterize_gsplat(
     )
 
 
+def rasterize_numba(*args: Any, **kwargs: Any) -> tuple[Tensor, Tensor, dict[str, Any]]:
+    """The forward-only numba CPU backend (imported on first use; see ``rasterize_cpu``)."""
+    from splatr_pipeline.splat.rasterize_cpu import rasterize_numba as _fn
+
+    return _fn(*args, **kwargs)
+
+
 RasterizeFn = Callable[..., "tuple[Tensor, Tensor, dict[str, Any]]"]
-_BACKENDS: dict[str, RasterizeFn] = {"torch": rasterize_torch, "gsplat": rasterize_gsplat}
+_BACKENDS: dict[str, RasterizeFn] = {
+    "torch": rasterize_torch,
+    "gsplat": rasterize_gsplat,
+    "numba": rasterize_numba,
+}
 
 
 def register_backend(name: str, fn: RasterizeFn) -> None:
@@ -606,6 +620,22 @@ def resolve_backend(name: str, device: str) -> str:
     if name not in _BACKENDS:
         raise ConfigError(f"unknown rasterizer backend {name!r}; known: {backend_names()}")
     return name
+
+
+def resolve_render_backend(name: str, device: str) -> str:
+    """Backend for a no-grad render. ``"auto"``: gsplat on CUDA when it builds, else torch there;
+    on CPU the numba backend when numba is installed, else torch (logged). Other names as
+    :func:`resolve_backend`."""
+    if name != "auto":
+        return resolve_backend(name, device)
+    if device.startswith("cuda"):
+        return resolve_backend("auto", device)
+    from splatr_pipeline.splat.rasterize_cpu import has_numba
+
+    if has_numba():
+        return "numba"
+    log.info("numba is not installed: rendering with the (slower) torch rasterizer on CPU")
+    return "torch"
 
 
 def rasterization(

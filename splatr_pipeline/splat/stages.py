@@ -196,7 +196,7 @@ def read_splat_metrics(stage_dir: str | Path) -> dict[str, Any]:
 class RenderConfig:
     """Goal renders at every unshuffle pose, at the recording's resolution."""
 
-    backend: str = "auto"  # "auto" | "torch" | "gsplat"
+    backend: str = "auto"  # "auto" (gsplat on CUDA, numba on CPU) | "torch" | "gsplat" | "numba"
     batch: int = 4
     near_plane: float = 0.05
     min_alpha: float = 1e-3  # depth is 0 where the rendered alpha is below this
@@ -208,13 +208,17 @@ def render_goal_arrays(
     backend: str = "auto", batch: int = 4, near_plane: float = 0.05, min_alpha: float = 1e-3,
     progress: Any = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """Render GaussianArrays ``g`` at camera-to-world poses: uint8 rgb, depth_m, alpha."""
+    """Render GaussianArrays ``g`` at camera-to-world poses: uint8 rgb, depth_m, alpha.
+
+    ``backend`` "auto" picks :func:`~splatr_pipeline.splat.rasterize.resolve_render_backend`'s
+    choice (the forward-only numba rasterizer on CPU when numba is installed)."""
     import torch
 
-    from splatr_pipeline.splat.rasterize import resolve_backend
+    from splatr_pipeline.splat.rasterize import resolve_render_backend
     from splatr_pipeline.splat.train import params_from_arrays, render
 
-    backend = resolve_backend(backend, device)
+    backend = resolve_render_backend(backend, device)
+    log.debug("render: %d Gaussians with the %s backend on %s", len(g), backend, device)
     params = params_from_arrays(g, device)
     vm = torch.linalg.inv(torch.as_tensor(T_world_cam, dtype=torch.float64)).float().to(device)
     Ks = torch.as_tensor(K, dtype=torch.float32, device=device)[None].expand(len(vm), 3, 3)
@@ -239,9 +243,11 @@ def render_goal_arrays(
 def run_render(ctx: Any) -> None:
     from splatr_data.recording import RecordingReader
     from splatr_pipeline.splat.goal_views import load_splat, write_goal_views
+    from splatr_pipeline.splat.rasterize import resolve_render_backend
     from splatr_pipeline.splat.train import cpu_threads
 
     cfg: RenderConfig = ctx.config
+    backend = resolve_render_backend(cfg.backend, ctx.device)
     rec = RecordingReader(ctx.input_dir(UNSHUFFLE))
     g = load_splat(ctx.input_dir("splat"))
     K = rec.intrinsics
@@ -249,7 +255,7 @@ def run_render(ctx: Any) -> None:
     bar = ctx.progress(len(rec), "render")
     with cpu_threads(cfg.cpu_threads, ctx.device):
         rgb, dep, alp = render_goal_arrays(
-            g, rec.poses(), K.K, K.width, K.height, ctx.device, cfg.backend, cfg.batch,
+            g, rec.poses(), K.K, K.width, K.height, ctx.device, backend, cfg.batch,
             cfg.near_plane, cfg.min_alpha, progress=bar,
         )  # fmt: skip
     bar.close()
@@ -259,5 +265,6 @@ def run_render(ctx: Any) -> None:
     atomic_write_json(
         Path(ctx.out_dir) / "render.json",
         {"n_frames": len(rec), "seconds": secs, "ms_per_frame": 1000 * secs / max(1, len(rec)),
-         "device": ctx.device, "n_gaussians": len(g)},
+         "device": ctx.device, "backend": backend, "n_gaussians": len(g)},
     )  # fmt: skip
+    log.info("render: %d frames in %.1f s with the %s backend", len(rec), secs, backend)

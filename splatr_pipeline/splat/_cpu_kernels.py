@@ -1,0 +1,248 @@
+"""numba kernels of the forward-only CPU rasterizer (see :mod:`splatr_pipeline.splat.rasterize_cpu`).
+
+Imported only by ``rasterize_cpu`` (numba is optional). Each kernel mirrors one step of the torch
+path in :mod:`splatr_pipeline.splat.rasterize`: ``project`` is ``project_gaussians`` for one
+camera, ``bin_tiles`` lists the visible Gaussians per 16 px tile in depth order, ``composite``
+runs gsplat's per-pixel front-to-back loop over each tile's list. Compiled on first use and cached
+on disk (``cache=True``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from splatr_pipeline.splat.rasterize import (
+    ALPHA_MAX,
+    ALPHA_THRESHOLD,
+    RADIUS_SIGMAS,
+    TRANSMITTANCE_MIN,
+)
+
+_F32_HALF = np.float32(0.5)
+_F32_ALPHA_MAX = np.float32(ALPHA_MAX)
+_F32_ALPHA_THR = np.float32(ALPHA_THRESHOLD)
+
+
+@njit(parallel=True, cache=True, fastmath=False)
+def project(
+    means, quats, scales, opac, R, t, fx, fy, cx, cy, width, height,
+    near_plane, far_plane, eps2d, radius_clip,
+):  # fmt: skip
+    """EWA projection of N Gaussians into one pinhole camera (float64 inside).
+
+    means/scales [N,3], quats [N,4] wxyz, opac [N]; R [3,3], t [3] world-to-camera. Returns
+    means2d [N,2] px, conics [N,3], depths [N] (camera z, m), radii [N,2] int32 (0 = culled).
+    """
+    n = means.shape[0]
+    means2d = np.empty((n, 2), np.float32)
+    conics = np.zeros((n, 3), np.float32)
+    depths = np.empty(n, np.float32)
+    radii = np.zeros((n, 2), np.int32)
+    tan_fovx = 0.5 * width / fx
+    tan_fovy = 0.5 * height / fy
+    lim_x_pos = (width - cx) / fx + 0.3 * tan_fovx
+    lim_x_neg = cx / fx + 0.3 * tan_fovx
+    lim_y_pos = (height - cy) / fy + 0.3 * tan_fovy
+    lim_y_neg = cy / fy + 0.3 * tan_fovy
+    log_thr = math.log(ALPHA_THRESHOLD)
+    for i in prange(n):
+        mx, my, mz = float(means[i, 0]), float(means[i, 1]), float(means[i, 2])
+        x = R[0, 0] * mx + R[0, 1] * my + R[0, 2] * mz + t[0]
+        y = R[1, 0] * mx + R[1, 1] * my + R[1, 2] * mz + t[1]
+        z = R[2, 0] * mx + R[2, 1] * my + R[2, 2] * mz + t[2]
+        depths[i] = z
+        if not (z >= near_plane and z <= far_plane):
+            means2d[i, 0] = fx * x + cx  # torch divides by 1 for out-of-range z
+            means2d[i, 1] = fy * y + cy
+            continue
+        rz = 1.0 / z
+        means2d[i, 0] = fx * x * rz + cx
+        means2d[i, 1] = fy * y * rz + cy
+        o = float(opac[i])
+        if o < ALPHA_THRESHOLD:
+            continue
+        # rotation from the normalised quaternion (wxyz), M = R_q · diag(s), Σ = M Mᵀ
+        qw, qx = float(quats[i, 0]), float(quats[i, 1])
+        qy, qz = float(quats[i, 2]), float(quats[i, 3])
+        qn = max(math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz), 1e-12)
+        qw, qx, qy, qz = qw / qn, qx / qn, qy / qn, qz / qn
+        r00 = 1 - 2 * (qy * qy + qz * qz)
+        r01 = 2 * (qx * qy - qw * qz)
+        r02 = 2 * (qx * qz + qw * qy)
+        r10 = 2 * (qx * qy + qw * qz)
+        r11 = 1 - 2 * (qx * qx + qz * qz)
+        r12 = 2 * (qy * qz - qw * qx)
+        r20 = 2 * (qx * qz - qw * qy)
+        r21 = 2 * (qy * qz + qw * qx)
+        r22 = 1 - 2 * (qx * qx + qy * qy)
+        sx, sy, sz = float(scales[i, 0]), float(scales[i, 1]), float(scales[i, 2])
+        # W = R_cw · M (camera-frame M); Σ_c = W Wᵀ
+        m00, m01, m02 = r00 * sx, r01 * sy, r02 * sz
+        m10, m11, m12 = r10 * sx, r11 * sy, r12 * sz
+        m20, m21, m22 = r20 * sx, r21 * sy, r22 * sz
+        w00 = R[0, 0] * m00 + R[0, 1] * m10 + R[0, 2] * m20
+        w01 = R[0, 0] * m01 + R[0, 1] * m11 + R[0, 2] * m21
+        w02 = R[0, 0] * m02 + R[0, 1] * m12 + R[0, 2] * m22
+        w10 = R[1, 0] * m00 + R[1, 1] * m10 + R[1, 2] * m20
+        w11 = R[1, 0] * m01 + R[1, 1] * m11 + R[1, 2] * m21
+        w12 = R[1, 0] * m02 + R[1, 1] * m12 + R[1, 2] * m22
+        w20 = R[2, 0] * m00 + R[2, 1] * m10 + R[2, 2] * m20
+        w21 = R[2, 0] * m01 + R[2, 1] * m11 + R[2, 2] * m21
+        w22 = R[2, 0] * m02 + R[2, 1] * m12 + R[2, 2] * m22
+        tx = z * min(lim_x_pos, max(-lim_x_neg, x * rz))
+        ty = z * min(lim_y_pos, max(-lim_y_neg, y * rz))
+        j00, j02 = fx * rz, -fx * tx * rz * rz
+        j11, j12 = fy * rz, -fy * ty * rz * rz
+        # rows of J W (2x3): the 2D covariance is (J W)(J W)ᵀ
+        a0, a1, a2 = j00 * w00 + j02 * w20, j00 * w01 + j02 * w21, j00 * w02 + j02 * w22
+        b0, b1, b2 = j11 * w10 + j12 * w20, j11 * w11 + j12 * w21, j11 * w12 + j12 * w22
+        ca = a0 * a0 + a1 * a1 + a2 * a2 + eps2d
+        cb = a0 * b0 + a1 * b1 + a2 * b2
+        cc = b0 * b0 + b1 * b1 + b2 * b2 + eps2d
+        det = ca * cc - cb * cb
+        if not det > 0:
+            continue
+        conics[i, 0] = cc / det
+        conics[i, 1] = -cb / det
+        conics[i, 2] = ca / det
+        extend = min(RADIUS_SIGMAS, math.sqrt(2.0 * (math.log(o) - log_thr)))
+        rx = math.ceil(extend * math.sqrt(max(ca, 0.0)))
+        ry = math.ceil(extend * math.sqrt(max(cc, 0.0)))
+        if rx <= radius_clip and ry <= radius_clip:
+            continue
+        u, v = means2d[i, 0], means2d[i, 1]
+        if u + rx <= 0 or u - rx >= width or v + ry <= 0 or v - ry >= height:
+            continue
+        radii[i, 0] = rx
+        radii[i, 1] = ry
+    return means2d, conics, depths, radii
+
+
+@njit(cache=True, fastmath=False)
+def bin_tiles(means2d, radii, depths, width, height, tile_size):
+    """Gaussian-tile pairs, each tile's run front to back (ties by index, like a stable sort).
+
+    A Gaussian covers the pixels whose centres lie in its box (the torch ``pixels`` rule).
+    Returns boxes [N,4] int32 (x0, x1, y0, y1 inclusive), tile offsets [n_tiles+1] and the
+    Gaussian ids [M] of every pair.
+    """
+    n = means2d.shape[0]
+    tw = (width + tile_size - 1) // tile_size
+    th = (height + tile_size - 1) // tile_size
+    boxes = np.zeros((n, 4), np.int32)
+    vis = np.empty(n, np.int64)
+    nv = 0
+    for i in range(n):
+        if radii[i, 0] <= 0 or radii[i, 1] <= 0:
+            continue
+        u, v = means2d[i, 0], means2d[i, 1]
+        rx, ry = np.float32(radii[i, 0]), np.float32(radii[i, 1])
+        x0 = min(max(math.ceil(u - rx - _F32_HALF), 0), width)
+        x1 = min(max(math.floor(u + rx - _F32_HALF), -1), width - 1)
+        y0 = min(max(math.ceil(v - ry - _F32_HALF), 0), height)
+        y1 = min(max(math.floor(v + ry - _F32_HALF), -1), height - 1)
+        if x1 < x0 or y1 < y0:
+            continue
+        boxes[i, 0], boxes[i, 1], boxes[i, 2], boxes[i, 3] = x0, x1, y0, y1
+        vis[nv] = i
+        nv += 1
+    vis = vis[:nv]
+    vis = vis[np.argsort(depths[vis], kind="mergesort")]
+    counts = np.zeros(tw * th + 1, np.int64)
+    for k in range(nv):
+        i = vis[k]
+        for ty in range(boxes[i, 2] // tile_size, boxes[i, 3] // tile_size + 1):
+            for tx in range(boxes[i, 0] // tile_size, boxes[i, 1] // tile_size + 1):
+                counts[ty * tw + tx + 1] += 1
+    offsets = np.cumsum(counts)
+    fill = offsets[:-1].copy()
+    ids = np.empty(offsets[-1], np.int32)
+    for k in range(nv):
+        i = vis[k]
+        for ty in range(boxes[i, 2] // tile_size, boxes[i, 3] // tile_size + 1):
+            for tx in range(boxes[i, 0] // tile_size, boxes[i, 1] // tile_size + 1):
+                key = ty * tw + tx
+                ids[fill[key]] = i
+                fill[key] += 1
+    return boxes, offsets, ids
+
+
+@njit(parallel=True, cache=True, fastmath=False)
+def composite(
+    means2d, conics, opac, colors, depths, boxes, offsets, ids, tile_order,
+    width, height, tile_size, with_color, with_depth, background, normalize_depth,
+):  # fmt: skip
+    """Front-to-back compositing per tile (gsplat's per-pixel rules; transmittance in float64).
+
+    colors [N,Dc]; the output channels are the colours (``with_color``) then the depth
+    (``with_depth``): out [H,W,D] with the background [D] composited under it (depth channel
+    background 0) and, with ``normalize_depth``, the depth divided by alpha (expected depth);
+    alpha [H,W].
+    """
+    tw = (width + tile_size - 1) // tile_size
+    dc = colors.shape[1] if with_color else 0
+    nd = dc + (1 if with_depth else 0)
+    out = np.zeros((height, width, nd), np.float32)
+    alpha_out = np.zeros((height, width), np.float32)
+    P = tile_size * tile_size
+    for k in prange(tile_order.shape[0]):
+        tile = tile_order[k]
+        ty0 = (tile // tw) * tile_size
+        tx0 = (tile % tw) * tile_size
+        T = np.ones(P, np.float64)
+        done = np.zeros(P, np.bool_)
+        acc = np.zeros((P, nd), np.float64)
+        n_pix = (min(ty0 + tile_size, height) - ty0) * (min(tx0 + tile_size, width) - tx0)
+        n_done = 0
+        for j in range(offsets[tile], offsets[tile + 1]):
+            g = ids[j]
+            x0 = max(boxes[g, 0], tx0)
+            x1 = min(boxes[g, 1], tx0 + tile_size - 1)
+            y0 = max(boxes[g, 2], ty0)
+            y1 = min(boxes[g, 3], ty0 + tile_size - 1)
+            u, v = means2d[g, 0], means2d[g, 1]
+            ca, cb, cc = conics[g, 0], conics[g, 1], conics[g, 2]
+            o = opac[g]
+            for py in range(y0, y1 + 1):
+                dy = v - (np.float32(py) + _F32_HALF)
+                row = (py - ty0) * tile_size - tx0
+                for px in range(x0, x1 + 1):
+                    p = row + px
+                    if done[p]:
+                        continue
+                    dx = u - (np.float32(px) + _F32_HALF)
+                    sigma = _F32_HALF * (ca * dx * dx + cc * dy * dy) + cb * dx * dy
+                    if sigma < 0:
+                        continue
+                    a = min(o * np.exp(-sigma), _F32_ALPHA_MAX)
+                    if a < _F32_ALPHA_THR:
+                        continue
+                    next_T = T[p] * (1.0 - a)
+                    if next_T <= TRANSMITTANCE_MIN:
+                        done[p] = True
+                        n_done += 1
+                        continue
+                    w = a * T[p]
+                    for d in range(dc):
+                        acc[p, d] += w * colors[g, d]
+                    if with_depth:
+                        acc[p, dc] += w * depths[g]
+                    T[p] = next_T
+            if n_done == n_pix:
+                break
+        for py in range(ty0, min(ty0 + tile_size, height)):
+            for px in range(tx0, min(tx0 + tile_size, width)):
+                p = (py - ty0) * tile_size + (px - tx0)
+                al = 1.0 - T[p]
+                alpha_out[py, px] = al
+                for d in range(dc):
+                    out[py, px, d] = acc[p, d] + (1.0 - al) * background[d]
+                if with_depth:
+                    dep = acc[p, dc]
+                    if normalize_depth:
+                        dep = dep / max(al, 1e-10)
+                    out[py, px, dc] = dep
+    return out, alpha_out
