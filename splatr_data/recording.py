@@ -41,6 +41,7 @@ from splatr_data.errors import (
     SchemaMismatchError,
 )
 from splatr_data.io import atomic_write_json, check_version, read_json
+from splatr_data.rotations import matrix_to_quat_wxyz
 from splatr_data.types import (
     Action,
     CameraIntrinsics,
@@ -112,47 +113,6 @@ GROUND_TRUTH_SCHEMA = {
 }
 
 # OpenCV camera axes (x right, y down, z forward) -> Foxglove's optical frame uses the same axes.
-
-
-def _quat_xyzw_from_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of a rotation matrix (Shepperd's method; Foxglove order)."""
-    m = np.asarray(R, dtype=np.float64)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        w, x, y, z = (
-            0.25 * s,
-            (m[2, 1] - m[1, 2]) / s,
-            (m[0, 2] - m[2, 0]) / s,
-            (m[1, 0] - m[0, 1]) / s,
-        )
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        w, x, y, z = (
-            (m[2, 1] - m[1, 2]) / s,
-            0.25 * s,
-            (m[0, 1] + m[1, 0]) / s,
-            (m[0, 2] + m[2, 0]) / s,
-        )
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        w, x, y, z = (
-            (m[0, 2] - m[2, 0]) / s,
-            (m[0, 1] + m[1, 0]) / s,
-            0.25 * s,
-            (m[1, 2] + m[2, 1]) / s,
-        )
-    else:
-        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        w, x, y, z = (
-            (m[1, 0] - m[0, 1]) / s,
-            (m[0, 2] + m[2, 0]) / s,
-            (m[1, 2] + m[2, 1]) / s,
-            0.25 * s,
-        )
-    q = np.array([x, y, z, w])
-    q /= np.linalg.norm(q)
-    return float(q[0]), float(q[1]), float(q[2]), float(q[3])
 
 
 def _jpeg(rgb: np.ndarray, quality: int) -> bytes:
@@ -476,7 +436,7 @@ class RecordingWriter:
         put("calibration", cal.SerializeToString())
         tf = stamp(FrameTransform(parent_frame_id=WORLD_FRAME, child_frame_id=CAMERA_FRAME))
         tf.translation.x, tf.translation.y, tf.translation.z = (float(v) for v in T[:3, 3])
-        qx, qy, qz, qw = _quat_xyzw_from_matrix(T[:3, :3])
+        qw, qx, qy, qz = (float(v) for v in matrix_to_quat_wxyz(T[:3, :3]))
         tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = qx, qy, qz, qw
         put("pose", tf.SerializeToString())
         act = {"frame": i, "step": int(step), "kind": None, "success": True, "message": ""}

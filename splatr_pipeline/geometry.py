@@ -179,22 +179,6 @@ def min_corner_distance(a: np.ndarray, b: np.ndarray) -> float:
 # --- rotations -------------------------------------------------------------------------------
 
 
-def quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix [3, 3] of a quaternion (w, x, y, z); normalised first."""
-    q = np.asarray(q, dtype=np.float64)
-    n = float(np.linalg.norm(q))
-    if n < 1e-12:
-        raise GeometryError("zero quaternion")
-    w, x, y, z = q / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def quat_multiply_wxyz(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a * b of quaternions (w, x, y, z): the rotation b, then a."""
     w1, x1, y1, z1 = np.asarray(a, dtype=np.float64)

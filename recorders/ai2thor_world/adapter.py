@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from splatr_data.errors import CorruptFileError
+from splatr_data.rotations import matrix_to_quat_wxyz
 from splatr_data.types import CameraIntrinsics, ObjectState, Observation
 
 #: the axis swap (x, y, z)_unity -> (x, z, y)_world; its own inverse
@@ -66,14 +67,6 @@ def unity_euler_to_matrix(euler_deg: Mapping[str, Any] | np.ndarray) -> np.ndarr
 def unity_rotation_to_world(R_unity: np.ndarray) -> np.ndarray:
     """A rotation matrix from Unity coordinates to world coordinates (det stays +1)."""
     return S @ np.asarray(R_unity, dtype=np.float64) @ S
-
-
-def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    x, y, z, w = Rotation.from_matrix(np.asarray(R, dtype=np.float64)).as_quat()
-    q = np.array([w, x, y, z])
-    return q if w >= 0 else -q
 
 
 def world_rotation_from_euler(euler_deg: Mapping[str, Any]) -> np.ndarray:

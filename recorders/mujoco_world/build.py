@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from splatr_data.rotations import yaw_quat_wxyz
+
 from .assets import CATALOG, asset_root, load_asset, small_texture
 from .layouts import LAYOUTS, Counter, Item, RoomLayout
 
@@ -97,11 +99,6 @@ class BuiltRoom:
     build_s: float = 0.0
     object_index: dict[str, int] = field(default_factory=dict)
     openable_index: dict[str, int] = field(default_factory=dict)
-
-
-def _yaw_quat(yaw_deg: float) -> np.ndarray:
-    h = math.radians(yaw_deg) / 2.0
-    return np.array([math.cos(h), 0.0, 0.0, math.sin(h)])
 
 
 def _geom_world_corners(m: Any, d: Any, g: int) -> np.ndarray:
@@ -206,7 +203,7 @@ def _counter(spec: Any, c: Counter) -> None:
 def _attach_item(spec: Any, item: Item) -> None:
     child, top = load_asset(item.asset)
     lo, hi = _local_aabb(child)
-    q = _yaw_quat(item.yaw_deg)
+    q = yaw_quat_wxyz(math.radians(item.yaw_deg))
     c = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
     yaw = math.radians(item.yaw_deg)
     R = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])

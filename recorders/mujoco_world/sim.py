@@ -10,26 +10,13 @@ from typing import Any
 
 import numpy as np
 
+from splatr_data.rotations import quat_wxyz_to_matrix, yaw_quat_wxyz
+
 from .build import BuiltRoom, ObjectInfo, OpenableInfo, Surface
 
 _SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
 #: rays see collision proxies (group 0) and structure (group 2)
 RAY_GROUPS = np.array([1, 0, 1, 0, 0, 0], np.uint8)
-
-
-def yaw_quat(yaw_rad: float) -> np.ndarray:
-    return np.array([math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2)])
-
-
-def quat_to_mat(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def box_corners(center: np.ndarray, half: np.ndarray, pos: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -175,8 +162,8 @@ def try_place(
         z = support_below(room, d, x, y, z0, geoms=surface.geoms or None)
         if z is None:
             continue
-        q = yaw_quat(yaw)
-        R = quat_to_mat(q)
+        q = yaw_quat_wxyz(yaw)
+        R = quat_wxyz_to_matrix(q)
         # box centre above (x, y): the body origin is offset by the box centre
         c_world = R @ info.box_center
         pos = np.array([x - c_world[0], y - c_world[1], 0.0])

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from splatr_data.errors import ConfigError, WorldError
+from splatr_data.rotations import quat_wxyz_to_matrix
 from splatr_data.types import (
     STAGES,
     Action,
@@ -34,7 +35,7 @@ from .assets import asset_root
 from .build import VIS_GROUPS_AGENT, VIS_GROUPS_TOP, BuiltRoom, build_room
 from .episodes import GENERATOR_VERSION, GeneratedEpisode, generate
 from .layouts import LAYOUTS
-from .sim import object_corners, park, quat_to_mat, set_free_pose, settle, support_below
+from .sim import object_corners, park, set_free_pose, settle, support_below
 
 log = logging.getLogger(__name__)
 
@@ -508,7 +509,7 @@ class MujocoWorld:
         cam = self.camera_pose()[:3, 3]
         if self.spec is not None:
             goal = self.episode(self.spec).goal_qpos[info.qpos_adr : info.qpos_adr + 7]
-            gpos = goal[:3] + quat_to_mat(goal[3:]) @ info.box_center
+            gpos = goal[:3] + quat_wxyz_to_matrix(goal[3:]) @ info.box_center
             if np.linalg.norm(gpos - cam) <= self.settings.reach_m and self._in_view(gpos):
                 set_free_pose(self._data, info, goal[:3].copy(), goal[3:].copy())
                 self._held = None
@@ -527,7 +528,7 @@ class MujocoWorld:
     def _release(self, info: Any, p: np.ndarray, msg: str) -> StepResult:
         """Put the held object upright (its yaw when picked up) with its bottom at ``p``."""
         q = self._held_quat if self._held_quat is not None else np.array([1.0, 0, 0, 0])
-        R = quat_to_mat(q)
+        R = quat_wxyz_to_matrix(q)
         c = R @ info.box_center
         bottom = c[2] - _half_height(info.box_half, R)
         pos = np.array([p[0] - c[0], p[1] - c[1], p[2] - bottom + 0.01])

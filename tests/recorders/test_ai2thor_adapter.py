@@ -13,6 +13,7 @@ import pytest
 
 from recorders.ai2thor_world import adapter
 from splatr_data.errors import CorruptFileError
+from splatr_data.rotations import quat_wxyz_to_matrix
 from splatr_data.types import ObjectState
 from splatr_pipeline import geometry
 from splatr_pipeline.metrics import object_energy
@@ -58,7 +59,7 @@ def test_rotations_stay_proper(metadata):
         assert np.linalg.det(R) == pytest.approx(1.0)
         assert pytest.approx(np.eye(3), abs=1e-12) == R @ R.T
         q = adapter.object_state(o).rotation_wxyz
-        assert geometry.quat_wxyz_to_matrix(q) == pytest.approx(R, abs=1e-9)
+        assert quat_wxyz_to_matrix(q) == pytest.approx(R, abs=1e-9)
 
 
 def test_a_yaw_turns_about_world_up():
@@ -73,7 +74,7 @@ def test_oriented_boxes_agree_with_rotations_and_positions(metadata):
     assert len(with_box) == 36
     for o in with_box:
         s = adapter.object_state(o)
-        R = geometry.quat_wxyz_to_matrix(s.rotation_wxyz)
+        R = quat_wxyz_to_matrix(s.rotation_wxyz)
         local = (s.box_corners - s.box_corners.mean(0)) @ R
         # in the object's own frame (converted rotation) its converted box is axis-aligned
         assert np.ptp(np.abs(local), axis=0).max() < 1e-3, o["name"]
@@ -149,7 +150,7 @@ def _perturbed(s: ObjectState, *, delta=(0.0, 0.0, 0.0), yaw_deg: float = 0.0) -
     c = s.box_corners.mean(0)
     h = math.radians(yaw_deg)
     Rz = np.array([[math.cos(h), -math.sin(h), 0], [math.sin(h), math.cos(h), 0], [0, 0, 1]])
-    R = Rz @ geometry.quat_wxyz_to_matrix(s.rotation_wxyz)
+    R = Rz @ quat_wxyz_to_matrix(s.rotation_wxyz)
     d = np.asarray(delta, float)
     return ObjectState(
         s.name,

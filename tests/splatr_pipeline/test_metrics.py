@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from splatr_data.errors import ConfigError, DataError
+from splatr_data.rotations import quat_wxyz_to_matrix
 from splatr_data.types import ObjectState
 from splatr_pipeline import geometry
 from splatr_pipeline.metrics import (
@@ -38,7 +39,7 @@ def state(
 ) -> ObjectState:
     q = yaw_quat(yaw_deg)
     box = geometry.OrientedBox(
-        np.asarray(center, float), geometry.quat_wxyz_to_matrix(q), np.asarray(half, float)
+        np.asarray(center, float), quat_wxyz_to_matrix(q), np.asarray(half, float)
     )
     return ObjectState(
         name=name,
@@ -306,4 +307,4 @@ def test_rotation_measures_against_scipy():
         assert geometry.geodesic_angle_deg(qa, qb) == pytest.approx(
             math.degrees(np.linalg.norm(rel)), abs=1e-6
         )
-        assert geometry.quat_wxyz_to_matrix(qa) == pytest.approx(a.as_matrix(), abs=1e-12)
+        assert quat_wxyz_to_matrix(qa) == pytest.approx(a.as_matrix(), abs=1e-12)
