@@ -99,8 +99,11 @@ def analyse_episode(
             hit = [
                 m
                 for m in matches
-                if m.get("kind") == "open"
-                and _near_box(np.asarray(m["current_centroid"]), s, margin_m)
+                if m.get("kind") in ("open", "probe")
+                and (
+                    _near_box(np.asarray(m["current_centroid"]), s, margin_m)
+                    or _near_box(np.asarray(m["goal_centroid"]), g, margin_m)
+                )
             ]
             if not hit:
                 out.append(
@@ -109,15 +112,17 @@ def analyse_episode(
                         name,
                         g.category,
                         "openness",
-                        "openness change not detected as an open match",
+                        "openness change not detected (no open match or probe near it)",
                     )
                 )
             else:
-                st = outcomes.get(int(hit[0]["match_id"]), {}).get("status", "?")
+                sts = [
+                    f"{m['kind']} {m['match_id']} "
+                    + outcomes.get(int(m["match_id"]), {}).get("status", "not run")
+                    for m in hit
+                ]
                 out.append(
-                    ObjectFailure(
-                        result.episode_id, name, g.category, "openness", f"open action {st}"
-                    )
+                    ObjectFailure(result.episode_id, name, g.category, "openness", "; ".join(sts))
                 )
             continue
         cur_nodes = [
@@ -149,7 +154,9 @@ def analyse_episode(
         right = [
             m
             for m in matches
-            if int(m["current_node_id"]) in cur_ids and int(m["goal_node_id"]) in goal_ids
+            if m.get("kind") != "probe"
+            and int(m["current_node_id"]) in cur_ids
+            and int(m["goal_node_id"]) in goal_ids
         ]
         if not right:
             out.append(

@@ -24,7 +24,7 @@ import numpy as np
 from recorders.agent.navigation import Navigator
 from splatr_data.types import Action, ActionKind, Observation, StepResult
 from splatr_pipeline.execute.config import ExecuteConfig
-from splatr_pipeline.execute.geometry import candidate_pixels, project
+from splatr_pipeline.execute.geometry import candidate_pixels, in_view, project
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +53,9 @@ STATUSES = (
     "pick_failed",
     "place_failed",
     "open_failed",
+    "already_goal",
+    "not_openable",
+    "restored",
     "budget",
     "skipped",
 )
@@ -151,7 +154,9 @@ class Rearranger:
             limit=self.config.max_pixels_per_view,
         )
 
-    def views(self, target: np.ndarray, radius_m: float | None = None):
+    def views(
+        self, target: np.ndarray, radius_m: float | None = None, max_views: int | None = None
+    ):
         """Generator of successive views of ``target``; each yields the pixels on it seen from
         there (possibly empty). The first view is the navigator's best spot; each retry stands
         somewhere else (at least ``retry_sep_m`` from every spot tried) and faces the target."""
@@ -159,7 +164,7 @@ class Rearranger:
         r = radius_m or self.config.object_radius_m
         reach = min(self.config.view_max_dist_m + 0.5 * r, self.world.settings.reach_m - 0.02)
         tried: list[np.ndarray] = []
-        for k in range(self.config.max_views):
+        for k in range(self.config.max_views if max_views is None else max_views):
             self._check_budget()
             if k == 0:
                 self.nav.go_to_view(
@@ -212,8 +217,12 @@ class Rearranger:
             self._match_id = None
             return out
         try:
-            if kind == "open":
+            if kind in ("open", "probe") and self.config.probes and _has_evidence(match):
+                self._probe(match, out)
+            elif kind == "open":
                 self._open(match, out)
+            elif kind == "probe":
+                out.message = "probes are off"
             else:
                 self._move(match, out)
         except BudgetExhausted:
@@ -327,3 +336,212 @@ class Rearranger:
                     return
                 out.message = res.message
         out.status = "open_failed" if seen else "not_seen"
+
+    # ---- openness probes --------------------------------------------------------------------
+
+    def _agreement(self, pts: np.ndarray) -> tuple[float, int]:
+        """How well the current view agrees that a surface is at the world points: each point
+        projecting into the view with a depth is *confirmed* (the view's surface is at its depth
+        ± ``probe_tol``), *seen through* (the view sees beyond it: nothing there) or hidden
+        (something nearer; undecided). Returns ((confirmed + 1) / (confirmed + seen through +
+        2), decided points)."""
+        if len(pts) == 0:
+            return 0.5, 0
+        obs = self.obs
+        uv, z = project(pts, obs.T_world_cam, obs.intrinsics)
+        ok = in_view(uv, z, margin=0.0)
+        if not ok.any():
+            return 0.5, 0
+        d = obs.depth_m
+        h, w = d.shape
+        u = np.clip((uv[ok, 0] * w).astype(int), 0, w - 1)
+        v = np.clip((uv[ok, 1] * h).astype(int), 0, h - 1)
+        dz, zz = d[v, u], z[ok]
+        valid = dz > 0
+        tol = self.config.probe_tol_m + self.config.probe_tol_rel * zz
+        conf = int((valid & (np.abs(dz - zz) < tol)).sum())
+        through = int((valid & (dz > zz + tol)).sum())
+        return (conf + 1) / (conf + through + 2), conf + through
+
+    def _judge(self, goal_pts: np.ndarray, cur_pts: np.ndarray) -> tuple[float, float, int]:
+        """(agreement with the goal surface, agreement with the current surface, points)."""
+        ag, ng = self._agreement(goal_pts)
+        ac, nc = self._agreement(cur_pts)
+        return ag, ac, ng + nc
+
+    def _roi(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixel rows/cols where the evidence projects in the current view."""
+        obs = self.obs
+        uv, z = project(pts, obs.T_world_cam, obs.intrinsics)
+        ok = in_view(uv, z, margin=0.0)
+        h, w = obs.depth_m.shape
+        return (
+            np.clip((uv[ok, 1] * h).astype(int), 0, h - 1),
+            np.clip((uv[ok, 0] * w).astype(int), 0, w - 1),
+        )
+
+    def _probe_pixels(
+        self, cur_pts: np.ndarray, target: np.ndarray, near: list[tuple[float, float]]
+    ) -> list[tuple[float, float]]:
+        """Pixels to act on: where the current surface is visible now (its points that the
+        view agrees with), nearest its image centre first; then pixels near the target."""
+        out: list[tuple[float, float]] = []
+        obs = self.obs
+        if len(cur_pts):
+            uv, z = project(cur_pts, obs.T_world_cam, obs.intrinsics)
+            ok = in_view(uv, z)
+            d = obs.depth_m
+            h, w = d.shape
+            u = np.clip((uv[:, 0] * w).astype(int), 0, w - 1)
+            v = np.clip((uv[:, 1] * h).astype(int), 0, h - 1)
+            tol = self.config.probe_tol_m + self.config.probe_tol_rel * np.abs(z)
+            ok &= (d[v, u] > 0) & (np.abs(d[v, u] - z) < tol)
+            if ok.any():
+                c = uv[ok].mean(0)
+                for p in uv[ok][np.argsort(np.linalg.norm(uv[ok] - c, axis=1))]:
+                    if all(abs(p[0] - a) + abs(p[1] - b) >= 0.03 for a, b in out):
+                        out.append((float(p[0]), float(p[1])))
+                    if len(out) >= self.config.probe_pixels:
+                        break
+        return out + [p for p in near if p not in out]
+
+    def _open_in_box(
+        self, ev: np.ndarray, openness: float, fallback: tuple[float, float]
+    ) -> tuple[StepResult | None, tuple[float, float]]:
+        """Open the part to ``openness`` where it is now: a pixel whose observed surface lies in
+        the evidence's height band (± ``probe_box_margin_m``) within ``probe_box_travel_m``
+        horizontally of the evidence's bounds (a drawer or door moves sideways, not up or
+        down), nearest the band's middle. Tries a few such pixels (refusals change nothing),
+        then ``fallback``; (None, fallback) when the band shows nothing."""
+        from splatr_pipeline.execute.geometry import backproject
+
+        cfg = self.config
+        obs = self.obs
+        lo, hi = ev.min(0), ev.max(0)
+        m, t = cfg.probe_box_margin_m, cfg.probe_box_travel_m
+        lo = lo - np.array([t, t, m])
+        hi = hi + np.array([t, t, m])
+        pts = backproject(obs.depth_m, obs.T_world_cam, obs.intrinsics)
+        inside = np.all((pts >= lo) & (pts <= hi), axis=-1)
+        cam = np.asarray(obs.T_world_cam)[:3, 3]
+        inside &= np.linalg.norm(pts - cam, axis=-1) <= self.world.settings.reach_m
+        if inside.sum() < 3:
+            return None, fallback
+        h, w = obs.depth_m.shape
+        ys, xs = np.nonzero(inside)
+        p = pts[ys, xs]
+        mid = 0.5 * (ev.min(0) + ev.max(0))
+        rank = np.abs(p[:, 2] - mid[2]) + 0.25 * np.linalg.norm(p[:, :2] - mid[None, :2], axis=1)
+        tried: list[tuple[float, float]] = []
+        res = None
+        for k in np.argsort(rank):
+            uv = ((xs[k] + 0.5) / w, (ys[k] + 0.5) / h)
+            if any(abs(uv[0] - a) + abs(uv[1] - b) < 0.05 for a, b in tried):
+                continue
+            tried.append(uv)
+            res = self._pixel_action(ActionKind.OPEN, uv, openness=openness)
+            if res.success or len(tried) >= cfg.probe_pixels:
+                return res, uv
+        return res, fallback
+
+    def _setting_score(
+        self, goal_pts: np.ndarray, cur_pts: np.ndarray, depth0: np.ndarray, roi: tuple
+    ) -> tuple[float, float, float, float]:
+        """(score = goal - current agreement, goal agreement, current agreement, mean depth
+        change in the evidence's pixels since the untouched view, m) of the current view."""
+        ag, ac, _ = self._judge(goal_pts, cur_pts)
+        d = self.obs.depth_m
+        ok = (d[roi] > 0) & (depth0[roi] > 0)
+        diff = float(np.abs(d[roi] - depth0[roi])[ok].mean()) if ok.any() else 0.0
+        return ag - ac, ag, ac, diff
+
+    def _probe(self, match: dict, out: MatchOutcome) -> None:
+        """Find the openness whose view agrees with the goal surface (perception only).
+
+        At a view of the node: if it already looks like the goal, do nothing. Otherwise open
+        the thing under a pixel of the current surface to each of ``probe_openness`` in turn
+        (stopping once one looks like the goal) and keep the best; where none beats the
+        untouched state clearly, set back the value that looks most like the untouched state
+        (within the grid's half step of it, inside the challenge's 0.2 tolerance). Non-openable
+        things refuse the first action and are left alone.
+        """
+        cfg = self.config
+        goal_pts = _points(match.get("goal_points"))
+        cur_pts = _points(match.get("current_points"))
+        target = 0.5 * (
+            np.asarray(match["current_centroid"], np.float64)
+            + np.asarray(match["goal_centroid"], np.float64)
+        )
+        self._phase = "probe"
+        judged = False
+        for near in self.views(target, cfg.openable_radius_m, max_views=cfg.probe_views):
+            out.views_tried += 1
+            ag0, ac0, n = self._judge(goal_pts, cur_pts)
+            if n < cfg.probe_min_points:
+                continue
+            judged = True
+            if ag0 >= cfg.probe_done_goal and ac0 <= cfg.probe_done_current:
+                out.status, out.message = "already_goal", f"looks like the goal ({ag0:.2f})"
+                return
+            depth0 = self.obs.depth_m.copy()
+            roi = self._roi(np.concatenate([goal_pts, cur_pts]))
+            pixel, msgs = None, []
+            first = cfg.probe_openness[0]
+            for uv in self._probe_pixels(cur_pts, target, near)[: cfg.probe_pixels]:
+                out.pixels_tried += 1
+                res = self._pixel_action(ActionKind.OPEN, uv, openness=first)
+                if res.success:
+                    pixel = uv
+                    break
+                msgs.append(res.message)
+            if pixel is None:
+                out.message = msgs[-1] if msgs else "no pixel on it"
+                if msgs and all("beyond reach" in m for m in msgs):
+                    continue
+                out.status = "not_openable"
+                return
+            tried = {first: self._setting_score(goal_pts, cur_pts, depth0, roi)}
+            last = first
+            ev = np.concatenate([goal_pts, cur_pts])
+            for c in cfg.probe_openness[1:]:
+                _, ag, ac, _ = tried[last]
+                if ag >= cfg.probe_done_goal and ac <= cfg.probe_done_current:
+                    break
+                # act where the part is now: the surface inside the box the evidence spans
+                # (the part moves along it between the two states), nearest its middle
+                res, pixel = self._open_in_box(ev, c, fallback=pixel)
+                if res is None or not res.success:
+                    out.message = "lost the part" if res is None else res.message
+                    break
+                last = c
+                tried[c] = self._setting_score(goal_pts, cur_pts, depth0, roi)
+            best = max(tried, key=lambda c: tried[c][0])
+            if tried[best][0] >= (ag0 - ac0) + cfg.probe_margin and (
+                tried[best][1] >= cfg.probe_min_goal
+            ):
+                final, status = best, "opened"
+            else:
+                final, status = min(tried, key=lambda c: tried[c][3]), "restored"
+            out.message = (
+                f"untouched {ag0 - ac0:+.2f}; "
+                + ", ".join(f"{c:.2f}:{v[0]:+.2f}" for c, v in tried.items())
+                + f" -> {final:.2f}"
+            )
+            if final != last:
+                res, _ = self._open_in_box(ev, final, fallback=pixel)
+                if res is None or not res.success:
+                    out.status = "open_failed"
+                    return
+            out.status = status
+            return
+        out.status = "open_failed" if judged else "not_seen"
+
+
+def _points(v) -> np.ndarray:
+    if v is None:
+        return np.zeros((0, 3))
+    return np.asarray(list(v), np.float64).reshape(-1, 3)
+
+
+def _has_evidence(match: dict) -> bool:
+    return len(_points(match.get("goal_points"))) + len(_points(match.get("current_points"))) > 0

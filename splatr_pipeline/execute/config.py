@@ -37,3 +37,34 @@ class ExecuteConfig:
     open_travel_m: float = 0.4
     #: record execution frames in the action log (MCAP + Zarr) every this many steps (1 = all)
     record_every: int = 1
+    # ---- openness probes ("open" pairs with evidence and "probe" rows of the match stage) ----
+    #: try probes at all (after every move)
+    probes: bool = True
+    #: at most this many probes per episode (highest priority first)
+    max_probes: int = 24
+    #: viewpoints tried per probe
+    probe_views: int = 2
+    #: openness values tried, in order (the goal state is most often closed)
+    #: (after the first, monotonic: the part slides steadily and stays trackable)
+    probe_openness: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
+    #: the part is tracked as the surface in its evidence's height band (± margin) within
+    #: ``probe_box_travel_m`` horizontally of the evidence
+    probe_box_margin_m: float = 0.03
+    probe_box_travel_m: float = 0.3
+    #: a point agrees with the view when |observed depth - its depth| < abs + rel * depth
+    probe_tol_m: float = 0.04
+    probe_tol_rel: float = 0.01
+    #: projected evidence points needed to judge a view
+    probe_min_points: int = 30
+    #: the view already looks like the goal (nothing to do) / a setting is good enough to stop
+    #: the sweep: goal surface agreement at least this and current surface agreement at most
+    #: ``probe_done_current``
+    probe_done_goal: float = 0.7
+    probe_done_current: float = 0.3
+    #: keep the best setting only if its score (goal agreement - current agreement) beats the
+    #: untouched state's by this and it agrees with the goal surface at least ``probe_min_goal``;
+    #: otherwise put the object back to the setting that looks most like the untouched state
+    probe_margin: float = 0.25
+    probe_min_goal: float = 0.5
+    #: pixels tried per view to find something that opens
+    probe_pixels: int = 3

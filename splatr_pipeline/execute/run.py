@@ -58,6 +58,22 @@ def episode_matches(ep: EpisodeStore) -> tuple[list[dict[str, Any]], dict[str, A
     return load_matches(path / MATCHES_FILE), ep.stage_cache.record(MATCH_STAGE, path.name)
 
 
+def order_matches(matches: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Moves first (most similar first), then openness pairs, then probes (highest priority
+    first): a probe of a node whose move was carried out is skipped."""
+
+    def key(m: dict[str, Any]) -> tuple[int, float, float]:
+        kind = str(m.get("kind", "move"))
+        pri = m.get("priority")
+        return (
+            {"move": 0, "open": 1}.get(kind, 2),
+            -float(pri) if pri is not None and kind == "probe" else 0.0,
+            -float(m.get("similarity", 0.0) or 0.0),
+        )
+
+    return sorted(matches, key=key)
+
+
 def exploration_steps(ep: EpisodeStore) -> int:
     """Steps the recorded unshuffle exploration used (its last frame's step number)."""
     reader = ep.open_recording("unshuffle")
@@ -92,15 +108,33 @@ def execute_matches(
         nav = Navigator(world, max_total_steps=budget_steps)
     agent = Rearranger(nav, config, on_step=on_step)
     outcomes: list[MatchOutcome] = []
+    done: dict[int, str] = {}
     stopped = False
-    for m in matches:
-        if float(m.get("similarity", 1.0)) < config.min_similarity:
+    n_probes = 0
+    for m in order_matches(matches):
+        kind = str(m.get("kind", "move"))
+        if kind != "probe" and float(m.get("similarity", 1.0)) < config.min_similarity:
             continue
+        if kind == "probe":
+            pair = m.get("pair_match_id")
+            pair = -1 if pair is None else int(pair)
+            if not config.probes or done.get(pair) == "placed" or n_probes >= config.max_probes:
+                outcomes.append(
+                    MatchOutcome(
+                        int(m["match_id"]),
+                        kind,
+                        "skipped",
+                        message=f"match {pair} was placed" if done.get(pair) == "placed" else "",
+                    )
+                )
+                continue
+            n_probes += 1
         if stopped:
             outcomes.append(MatchOutcome(int(m["match_id"]), str(m.get("kind", "move")), "budget"))
             continue
         out = agent.run_match(m)
         outcomes.append(out)
+        done[out.match_id] = out.status
         log.info("match %s (%s): %s in %d steps", out.match_id, out.kind, out.status, out.steps)
         if out.status == "budget" or (nav.steps_left is not None and nav.steps_left <= 0):
             stopped = True

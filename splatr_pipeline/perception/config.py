@@ -177,6 +177,19 @@ class NodesConfig(_ProfileOptions):
     geo_walkthrough_tol_m: float = 0.03
     geo_walkthrough_min_score: float = 0.7
     geo_centroid_gate: float = 0.5  # merge only if centroids are closer than gate·mean size + 5 cm
+    #: points kept of the other side's surface under a node's best-view mask (``other_points``:
+    #: what the place looked like in the other state; the openness probes compare against it)
+    other_max_points: int = 1024
+    #: box evidence (``goal_evidence``/``current_evidence``/``change_score``): the walkthrough's
+    #: and the exploration's depth inside each node's box, every ``evidence_stride_px`` pixel,
+    #: box inflated by ``evidence_margin_m``; points closer than ``evidence_tol_m`` count as the
+    #: same surface; fewer than ``evidence_min_points`` on a side leaves the score null
+    evidence: bool = True
+    evidence_stride_px: int = 2
+    evidence_margin_m: float = 0.03
+    evidence_tol_m: float = 0.025
+    evidence_min_points: int = 30
+    evidence_max_points: int = 1024
 
 
 @dataclass(frozen=True)
@@ -211,6 +224,19 @@ class MatchConfig(_ProfileOptions):
     overlap_radius_m: float = 0.03
     geo_colour_weight: float = 0.6
     geo_min_similarity: float = 0.45
+    #: also list every kept node that no "open" pair explains as a "probe": a candidate
+    #: openness change (a drawer opened or closed is a change on one side only), which the
+    #: executor tries after the moves
+    probes: bool = True
+    #: points kept per side of an open/probe row (the executor's evidence)
+    evidence_max_points: int = 1024
+    #: probe only nodes whose box looks different in the walkthrough and the exploration
+    #: (``change_score`` of the nodes stage at least this; unknown scores are probed)
+    probe_min_change: float = 0.3
+    #: match only nodes whose box evidence differs at least this much (0: off; unknown kept)
+    min_change: float = 0.0
+    #: evidence points this close to a point of the other state are the unchanged surface
+    evidence_tol_m: float = 0.025
 
 
 CONFIGS = {

@@ -458,6 +458,90 @@ def walkthrough_consistency(
     return out
 
 
+def _other_side_points(
+    n: _Node, rec: Any, goal: Any, poses: np.ndarray, min_alpha: float, cfg: Any
+) -> np.ndarray:
+    """World points [M, 3] of the other side's surface under the node's best-view mask: the
+    goal render's depth for a current node, the observed depth for a goal node (perception
+    inputs only)."""
+    if cfg.other_max_points <= 0:
+        return np.zeros((0, 3), np.float32)
+    _, f, _, mpng = n.best
+    mask = masks.png_to_mask(mpng)
+    depth = _goal_depth(goal, f, min_alpha) if n.side == "current" else rec.depth_m(f)
+    pts = geometry.backproject(mask, depth, rec.intrinsics, poses[f], cfg.max_depth_m)
+    pts = geometry.voxel_downsample(pts, cfg.voxel_m)
+    return geometry.cap_points(pts, cfg.other_max_points)
+
+
+def _recording_points_in_boxes(
+    rec: Any, boxes: np.ndarray, stride: int, voxel_m: float, max_points: int
+) -> list[np.ndarray]:
+    """Per box [K, 2, 3] (lo, hi; world, m): the recording's depth points inside it over all
+    frames (every ``stride``-th pixel), voxel down-sampled and capped."""
+    K, poses = rec.intrinsics, rec.poses()
+    if len(boxes) == 0:
+        return []
+    h, w = K.height, K.width
+    vs, us = np.mgrid[0:h:stride, 0:w:stride]
+    us, vs = us.ravel(), vs.ravel()
+    x_dir = (us + 0.5 - K.cx) / K.fx
+    y_dir = (vs + 0.5 - K.cy) / K.fy
+    lo_all, hi_all = boxes[:, 0].min(0), boxes[:, 1].max(0)
+    found: list[list[np.ndarray]] = [[] for _ in boxes]
+    for f in range(len(rec)):
+        z = rec.depth_m(f)[vs, us].astype(np.float64)
+        ok = z > 0
+        if not ok.any():
+            continue
+        pc = np.stack([x_dir[ok] * z[ok], y_dir[ok] * z[ok], z[ok]], axis=1)
+        T = poses[f]
+        pw = pc @ T[:3, :3].T + T[:3, 3]
+        pw = pw[np.all((pw >= lo_all) & (pw <= hi_all), axis=1)]
+        if not len(pw):
+            continue
+        for k, (lo, hi) in enumerate(boxes):
+            sel = np.all((pw >= lo) & (pw <= hi), axis=1)
+            if sel.any():
+                found[k].append(pw[sel].astype(np.float32))
+    out = []
+    for parts in found:
+        if not parts:
+            out.append(np.zeros((0, 3), np.float32))
+            continue
+        pts = geometry.voxel_downsample(np.concatenate(parts), voxel_m)
+        out.append(geometry.cap_points(pts, max_points))
+    return out
+
+
+def change_score(a: np.ndarray, b: np.ndarray, tol_m: float, min_points: int) -> float | None:
+    """How much two sensor clouds of one box differ: the larger share, either way, of points
+    with no point of the other within ``tol_m``; None when a side has too few points."""
+    if len(a) < min_points or len(b) < min_points:
+        return None
+    return 1.0 - min(geometry.nn_ratio(a, b, tol_m), geometry.nn_ratio(b, a, tol_m))
+
+
+def box_evidence(
+    built: list[_Node], others: list[np.ndarray], rec: Any, walkthrough: Any, cfg: Any
+) -> tuple[list[np.ndarray], list[np.ndarray], list[float | None]]:
+    """Per node: (walkthrough points, exploration points, change score) inside its box, the
+    bounds of its points and ``others`` inflated by ``evidence_margin_m`` (see NodesConfig)."""
+    boxes = []
+    for n, o in zip(built, others):
+        pts = np.concatenate([n.points, o]) if len(o) else n.points
+        lo, hi = np.percentile(pts, 2, axis=0), np.percentile(pts, 98, axis=0)
+        boxes.append([lo - cfg.evidence_margin_m, hi + cfg.evidence_margin_m])
+    boxes = np.asarray(boxes, np.float64).reshape(-1, 2, 3)
+    args = (boxes, cfg.evidence_stride_px, cfg.voxel_m, cfg.evidence_max_points)
+    goal = _recording_points_in_boxes(walkthrough, *args)
+    cur = _recording_points_in_boxes(rec, *args)
+    scores = [
+        change_score(g, c, cfg.evidence_tol_m, cfg.evidence_min_points) for g, c in zip(goal, cur)
+    ]
+    return goal, cur, scores
+
+
 def run_nodes(ctx: Any) -> None:
     from splatr_data.tables import read_table, write_table
 
@@ -538,10 +622,18 @@ def run_nodes(ctx: Any) -> None:
         wt_score = walkthrough_consistency(
             built, ctx.episode.open_recording("walkthrough"), tol_m=cfg.geo_walkthrough_tol_m
         )
+    others = [_other_side_points(n, rec, goal, poses, min_alpha, cfg) for n in built]
+    empty = np.zeros((0, 3), np.float32)
+    ev_goal, ev_cur, ev_score = [empty] * len(built), [empty] * len(built), [None] * len(built)
+    if cfg.evidence and built and ctx.episode.has_recording("walkthrough"):
+        ev_goal, ev_cur, ev_score = box_evidence(
+            built, others, rec, ctx.episode.open_recording("walkthrough"), cfg
+        )
     rows = []
     for k, n in enumerate(built):
         n_views = len(set(n.frames))
         _, bf, bbox, mpng = n.best
+        other = others[k]
         kept = (
             n_views >= min_views
             and support[k] >= min_support
@@ -564,6 +656,10 @@ def run_nodes(ctx: Any) -> None:
                 "centroid": np.median(n.points, axis=0).tolist(),
                 "shape": geometry.shape_stats(n.points).tolist(),
                 "points": n.points.tolist(),
+                "other_points": other.tolist(),
+                "goal_evidence": ev_goal[k].tolist(),
+                "current_evidence": ev_cur[k].tolist(),
+                "change_score": ev_score[k],
                 "kept": kept,
                 "drop_reason": ""
                 if kept
@@ -723,6 +819,79 @@ def similarity_matrix(cur: list[dict], gol: list[dict], profile: str, cfg: Any) 
     return (w * cos + (1 - w) * shp).astype(np.float32)
 
 
+def _side_evidence(r: dict, side: str) -> np.ndarray:
+    """A node's surface in the goal (``side`` "goal") or now ("current"): the sensor depth in
+    its box (nodes stage ``*_evidence``) where there is some, else its own points (its side)
+    or ``other_points`` (the other side)."""
+    ev = np.asarray(r.get(f"{side}_evidence") or [], np.float32).reshape(-1, 3)
+    if len(ev):
+        return ev
+    key = "points" if r["side"] == side else "other_points"
+    return np.asarray(r.get(key) or [], np.float32).reshape(-1, 3)
+
+
+def exclusive_surfaces(
+    goal_pts: np.ndarray, cur_pts: np.ndarray, tol_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The goal points with no current point within ``tol_m`` and the current points with no
+    goal point within it: what changed, on each side (the rest of the box is the same in
+    both states and tells the states apart no better than chance)."""
+    from scipy.spatial import cKDTree
+
+    if len(goal_pts) == 0 or len(cur_pts) == 0:
+        return goal_pts, cur_pts
+    dg, _ = cKDTree(cur_pts).query(goal_pts, k=1, distance_upper_bound=tol_m)
+    dc, _ = cKDTree(goal_pts).query(cur_pts, k=1, distance_upper_bound=tol_m)
+    return goal_pts[~np.isfinite(dg)], cur_pts[~np.isfinite(dc)]
+
+
+def probe_rows(
+    cur: list[dict], gol: list[dict], pairs: list[dict], max_points: int, tol_m: float
+) -> list[dict[str, Any]]:
+    """One "probe" row per kept node that no "open" pair explains (see ``MatchConfig.probes``),
+    numbered after ``pairs``. A node of a "move" pair names it in ``pair_match_id``; its
+    evidence is the node's own surface and the other side's surface under its best view."""
+    in_open = {m["current_node_id"] for m in pairs if m["kind"] == "open"} | {
+        m["goal_node_id"] for m in pairs if m["kind"] == "open"
+    }
+    moved = {("current", m["current_node_id"]): m["match_id"] for m in pairs if m["kind"] == "move"}
+    moved |= {("goal", m["goal_node_id"]): m["match_id"] for m in pairs if m["kind"] == "move"}
+    rows = []
+    for r in cur + gol:
+        nid = int(r["node_id"])
+        if nid in in_open:
+            continue
+        is_cur = r["side"] == "current"
+        g_pts, c_pts = exclusive_surfaces(
+            _side_evidence(r, "goal"), _side_evidence(r, "current"), tol_m
+        )
+        rows.append(
+            {
+                "match_id": len(pairs) + len(rows),
+                "kind": "probe",
+                "similarity": 0.0,
+                "displacement_m": 0.0,
+                "overlap": 0.0,
+                "gap_m": 0.0,
+                "current_node_id": nid if is_cur else -1,
+                "goal_node_id": -1 if is_cur else nid,
+                "current_centroid": r["centroid"],
+                "goal_centroid": r["centroid"],
+                "current_frame": r["best_frame"],
+                "current_pixel": r["pixel"],
+                "current_bbox": r["best_bbox_px"],
+                "goal_frame": r["best_frame"],
+                "goal_pixel": r["pixel"],
+                "goal_bbox": r["best_bbox_px"],
+                "pair_match_id": moved.get((r["side"], nid), -1),
+                "priority": float(r["n_views"]),
+                "current_points": geometry.cap_points(c_pts, max_points).tolist(),
+                "goal_points": geometry.cap_points(g_pts, max_points).tolist(),
+            }
+        )
+    return rows
+
+
 def run_match(ctx: Any) -> None:
     from splatr_data.errors import ConfigError
     from splatr_data.tables import read_table, write_table
@@ -735,14 +904,32 @@ def run_match(ctx: Any) -> None:
     rows = read_table(
         ref_dir / "nodes.parquet", nodes_spec(int(rmeta["descriptor_dim"]))
     ).to_pylist()
-    cur = [r for r in rows if r["kept"] and r["side"] == "current"]
-    gol = [r for r in rows if r["kept"] and r["side"] == "goal"]
+
+    def changed(r: dict, least: float) -> bool:
+        c = r.get("change_score")
+        return c is None or c >= least
+
+    cur = [r for r in rows if r["kept"] and r["side"] == "current" and changed(r, cfg.min_change)]
+    gol = [r for r in rows if r["kept"] and r["side"] == "goal" and changed(r, cfg.min_change)]
     if cfg.method not in matching.MATCHERS:
         raise ConfigError(f"unknown matcher {cfg.method!r}; expected {sorted(matching.MATCHERS)}")
     sim = similarity_matrix(cur, gol, profile, cfg)
     thr = cfg.geo_min_similarity if profile == "geometric" else cfg.min_similarity
     pairs = matching.MATCHERS[cfg.method](sim, thr)
     out = []
+    cap = cfg.evidence_max_points
+
+    def evidence(*clouds: np.ndarray) -> list:
+        return geometry.cap_points(np.concatenate(clouds), cap).tolist()
+
+    def open_evidence(a: dict, b: dict) -> tuple[list, list]:
+        g, c = exclusive_surfaces(
+            np.concatenate([_side_evidence(a, "goal"), _side_evidence(b, "goal")]),
+            np.concatenate([_side_evidence(a, "current"), _side_evidence(b, "current")]),
+            cfg.evidence_tol_m,
+        )
+        return evidence(g), evidence(c)
+
     for k, (i, j, s) in enumerate(pairs):
         a, b = cur[i], gol[j]
         pa_ = np.asarray(a["points"], np.float32).reshape(-1, 3)
@@ -756,6 +943,7 @@ def run_match(ctx: Any) -> None:
             open_max_displacement_m=cfg.open_max_displacement_m,
             open_max_gap_m=cfg.open_max_gap_m,
         )
+        ev_g, ev_c = open_evidence(a, b) if kind == "open" else ([], [])
         out.append(
             {
                 "match_id": k,
@@ -774,7 +962,20 @@ def run_match(ctx: Any) -> None:
                 "goal_frame": b["best_frame"],
                 "goal_pixel": b["pixel"],
                 "goal_bbox": b["best_bbox_px"],
+                "pair_match_id": -1,
+                "priority": 0.0,
+                # an open pair's evidence: what changed in the two nodes' boxes, either side
+                "current_points": ev_c,
+                "goal_points": ev_g,
             }
+        )
+    if cfg.probes:
+        out += probe_rows(
+            [r for r in cur if changed(r, cfg.probe_min_change)],
+            [r for r in gol if changed(r, cfg.probe_min_change)],
+            out,
+            cap,
+            cfg.evidence_tol_m,
         )
     write_table(
         Path(ctx.out_dir) / "matches.parquet",

@@ -58,7 +58,7 @@ def regions_spec(dim: int) -> TableSpec:
 def nodes_spec(dim: int) -> TableSpec:
     return TableSpec(
         f"perception_nodes_d{dim}",
-        "1",
+        "2",
         pa.schema(
             [
                 ("node_id", pa.int32()),
@@ -76,6 +76,17 @@ def nodes_spec(dim: int) -> TableSpec:
                 ("centroid", VEC3),  # world, m (median of the points)
                 ("shape", pa.list_(pa.float32(), 4)),  # 3 PCA extents + z extent, m
                 ("points", pa.list_(VEC3)),  # world points, voxel down-sampled, m
+                # the other side's surface under the best view's mask (current node: the goal
+                # render's depth; goal node: the observed depth), world, m: what the place
+                # looked like in the other state (openness probes compare against it)
+                ("other_points", pa.list_(VEC3)),
+                # sensor depth inside the node's box (its points and other_points, inflated):
+                # from the walkthrough (the goal state) and from the unshuffle exploration (the
+                # state now), world, m; and how much they differ (share of points without a
+                # counterpart on the other side, the larger of both ways; null: too few points)
+                ("goal_evidence", pa.list_(VEC3)),
+                ("current_evidence", pa.list_(VEC3)),
+                ("change_score", pa.float32()),
                 ("kept", pa.bool_()),
                 ("drop_reason", pa.string()),
                 ("duplicate_of", pa.int32()),  # node kept in its place, −1 if none
@@ -86,11 +97,13 @@ def nodes_spec(dim: int) -> TableSpec:
 
 MATCHES = TableSpec(
     "perception_matches",
-    "1",
+    "2",
     pa.schema(
         [
             ("match_id", pa.int32()),  # 0 = most similar
-            ("kind", pa.string()),  # "move" | "open"
+            # "move" | "open" (a pair in place) | "probe" (a node no move explains: a candidate
+            # openness change, tried by the executor; node ids of the absent side are -1)
+            ("kind", pa.string()),
             ("similarity", pa.float32()),
             ("displacement_m", pa.float32()),  # distance of the two centroids
             ("overlap", pa.float32()),  # point-cloud overlap of the two nodes
@@ -105,6 +118,14 @@ MATCHES = TableSpec(
             ("goal_frame", pa.int32()),
             ("goal_pixel", VEC2),
             ("goal_bbox", BBOX),
+            # probe: the move match that already pairs this node (-1: none); the probe runs only
+            # where that move was not carried out
+            ("pair_match_id", pa.int32()),
+            ("priority", pa.float32()),  # probes: larger first (views the node was seen in)
+            # the surface where it is now / where it was in the goal (world, m): the executor
+            # keeps the openness whose observation agrees with the goal surface
+            ("current_points", pa.list_(VEC3)),
+            ("goal_points", pa.list_(VEC3)),
         ]
     ),
 )

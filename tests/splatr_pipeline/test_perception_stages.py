@@ -72,7 +72,7 @@ def test_geometric_profile_finds_and_matches_the_moved_objects(geometric_run):
     assert found == set(moved), matches
     for m in matches:
         assert 0 <= m["current_pixel"][0] <= 1 and 0 <= m["goal_pixel"][1] <= 1
-        assert m["similarity"] > 0.45
+        assert m["kind"] == "probe" or m["similarity"] > 0.45
     # the opened cabinet door is a current-side node in place
     nodes = read_table(dirs["refine"] / "nodes.parquet", nodes_spec(128)).to_pylist()
     door = _centre("cabinet_door", cur)
@@ -147,3 +147,44 @@ def test_foundation_profile_runs_end_to_end_on_random_weights(geometric_run, tmp
     }
     with pytest.raises(ModelWeightsError, match="random test weights"):
         stages.run_chain(ep, dirs_geo["render"], tmp_path / "work2", bad)
+
+
+def test_the_opened_door_is_listed_as_an_openness_candidate(geometric_run):
+    """A node no move explains (the cabinet door opened: a change on one side only) is listed
+    for the executor as an "open" pair or a "probe" with both states' surfaces as evidence."""
+    _, dirs, _ = geometric_run
+    cur, _ = synthetic.shuffled(synthetic.room(0), 1)
+    door = _centre("cabinet_door", cur)
+    matches = read_table(dirs["match"] / "matches.parquet", MATCHES).to_pylist()
+    near = [
+        m
+        for m in matches
+        if m["kind"] in ("open", "probe")
+        and np.linalg.norm(np.subtract(m["current_centroid"], door)) < 0.3
+    ]
+    assert near, [(m["kind"], m["current_centroid"]) for m in matches]
+    m = near[0]
+    assert len(m["current_points"]) > 10 and len(m["goal_points"]) > 10
+    # the evidence is what changed: no goal point lies on the current surface
+    g = np.asarray(m["goal_points"])
+    c = np.asarray(m["current_points"])
+    d = np.linalg.norm(g[:, None] - c[None], axis=-1).min(1)
+    assert (d >= 0.025 - 1e-6).all()
+    probes = [x for x in matches if x["kind"] == "probe"]
+    ids = [x["match_id"] for x in matches]
+    assert ids == list(range(len(matches)))
+    moves = {x["match_id"] for x in matches if x["kind"] == "move"}
+    assert all(p["pair_match_id"] == -1 or p["pair_match_id"] in moves for p in probes)
+
+
+def test_change_score_and_exclusive_surfaces():
+    rng = np.random.default_rng(0)
+    table = rng.uniform(0, 1, (400, 3)) * np.array([1, 1, 0])  # a plane, seen in both states
+    obj = rng.uniform(0, 0.1, (100, 3)) + np.array([0.5, 0.5, 0.05])  # only in the goal
+    goal, now = np.concatenate([table, obj]), table + 0.001
+    assert stages.change_score(table, table + 0.001, 0.025, 30) == pytest.approx(0.0)
+    assert stages.change_score(goal, now, 0.025, 30) == pytest.approx(0.2, abs=0.02)
+    assert stages.change_score(goal, now[:10], 0.025, 30) is None  # too few points to tell
+    g_only, c_only = stages.exclusive_surfaces(goal, now, 0.025)
+    assert len(c_only) == 0 and 90 <= len(g_only) <= 100
+    assert np.all(g_only[:, 2] > 0.04)
