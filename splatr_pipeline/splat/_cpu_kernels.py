@@ -48,6 +48,8 @@ def project(
     lim_y_pos = (height - cy) / fy + 0.3 * tan_fovy
     lim_y_neg = cy / fy + 0.3 * tan_fovy
     log_thr = math.log(ALPHA_THRESHOLD)
+    jx2 = 1.0 + max(lim_x_pos**2, lim_x_neg**2)
+    jy2 = 1.0 + max(lim_y_pos**2, lim_y_neg**2)
     for i in prange(n):
         mx, my, mz = float(means[i, 0]), float(means[i, 1]), float(means[i, 2])
         x = R[0, 0] * mx + R[0, 1] * my + R[0, 2] * mz + t[0]
@@ -59,10 +61,20 @@ def project(
             means2d[i, 1] = fy * y + cy
             continue
         rz = 1.0 / z
-        means2d[i, 0] = fx * x * rz + cx
-        means2d[i, 1] = fy * y * rz + cy
+        u = fx * x * rz + cx
+        v = fy * y * rz + cy
+        means2d[i, 0] = u
+        means2d[i, 1] = v
         o = float(opac[i])
         if o < ALPHA_THRESHOLD:
+            continue
+        extend = min(RADIUS_SIGMAS, math.sqrt(2.0 * (math.log(o) - log_thr)))
+        # cheap bound on the box before the covariance: the 2D σ along x is at most
+        # |J row 0|·max scale (J's x/z is clamped to ±lim_x), likewise y; 1 % + 1 px of slack
+        smax = max(float(scales[i, 0]), float(scales[i, 1]), float(scales[i, 2]))
+        bx = extend * math.sqrt((fx * rz * smax) ** 2 * jx2 + eps2d) * 1.01 + 1.0
+        by = extend * math.sqrt((fy * rz * smax) ** 2 * jy2 + eps2d) * 1.01 + 1.0
+        if u + bx <= 0 or u - bx >= width or v + by <= 0 or v - by >= height:
             continue
         # rotation from the normalised quaternion (wxyz), M = R_q · diag(s), Σ = M Mᵀ
         qw, qx = float(quats[i, 0]), float(quats[i, 1])
@@ -108,17 +120,46 @@ def project(
         conics[i, 0] = cc / det
         conics[i, 1] = -cb / det
         conics[i, 2] = ca / det
-        extend = min(RADIUS_SIGMAS, math.sqrt(2.0 * (math.log(o) - log_thr)))
         rx = math.ceil(extend * math.sqrt(max(ca, 0.0)))
         ry = math.ceil(extend * math.sqrt(max(cc, 0.0)))
         if rx <= radius_clip and ry <= radius_clip:
             continue
-        u, v = means2d[i, 0], means2d[i, 1]
         if u + rx <= 0 or u - rx >= width or v + ry <= 0 or v - ry >= height:
             continue
         radii[i, 0] = rx
         radii[i, 1] = ry
     return means2d, conics, depths, radii
+
+
+@njit(cache=True, fastmath=False)
+def _radix_argsort_f32(keys):
+    """Stable argsort of float32 ``keys`` (two 16-bit LSD radix passes over order-preserving
+    integer images of the floats; equal keys keep their order, as a stable sort)."""
+    n = keys.shape[0]
+    bits = np.ascontiguousarray(keys).view(np.uint32)
+    k = np.empty(n, np.uint32)
+    for i in range(n):
+        b = bits[i]
+        k[i] = (
+            (b ^ np.uint32(0xFFFFFFFF))
+            if b >= np.uint32(0x80000000)
+            else (b | np.uint32(0x80000000))
+        )
+    idx = np.arange(n)
+    tmp = np.empty(n, np.int64)
+    for shift in (0, 16):
+        hist = np.zeros(65537, np.int64)
+        for i in range(n):
+            hist[((k[i] >> shift) & 0xFFFF) + 1] += 1
+        for d in range(1, 65537):
+            hist[d] += hist[d - 1]
+        for i in range(n):
+            j = idx[i]
+            d = (k[j] >> shift) & 0xFFFF
+            tmp[hist[d]] = j
+            hist[d] += 1
+        idx, tmp = tmp, idx
+    return idx
 
 
 @njit(cache=True, fastmath=False)
@@ -150,7 +191,7 @@ def bin_tiles(means2d, radii, depths, width, height, tile_size):
         vis[nv] = i
         nv += 1
     vis = vis[:nv]
-    vis = vis[np.argsort(depths[vis], kind="mergesort")]
+    vis = vis[_radix_argsort_f32(depths[vis])]
     counts = np.zeros(tw * th + 1, np.int64)
     for k in range(nv):
         i = vis[k]
@@ -177,6 +218,9 @@ def composite(
 ):  # fmt: skip
     """Front-to-back compositing per tile (gsplat's per-pixel rules; transmittance in float64).
 
+    Work skipped only where it cannot change a pixel: finished pixels (a bit per pixel per
+    row), and the exp where sigma already puts alpha under 1/255. ``tile_size`` ≤ 32.
+
     colors [N,Dc]; the output channels are the colours (``with_color``) then the depth
     (``with_depth``): out [H,W,D] with the background [D] composited under it (depth channel
     background 0) and, with ``normalize_depth``, the depth divided by alpha (expected depth);
@@ -193,9 +237,10 @@ def composite(
         ty0 = (tile // tw) * tile_size
         tx0 = (tile % tw) * tile_size
         T = np.ones(P, np.float64)
-        done = np.zeros(P, np.bool_)
         acc = np.zeros((P, nd), np.float64)
-        n_pix = (min(ty0 + tile_size, height) - ty0) * (min(tx0 + tile_size, width) - tx0)
+        row_w = min(tx0 + tile_size, width) - tx0
+        n_pix = (min(ty0 + tile_size, height) - ty0) * row_w
+        row_done = np.zeros(tile_size, np.int64)  # bit x set: pixel (x, row) is finished
         n_done = 0
         for j in range(offsets[tile], offsets[tile + 1]):
             g = ids[j]
@@ -206,31 +251,40 @@ def composite(
             u, v = means2d[g, 0], means2d[g, 1]
             ca, cb, cc = conics[g, 0], conics[g, 1], conics[g, 2]
             o = opac[g]
+            dg = depths[g]
+            span = ((np.int64(1) << (x1 - x0 + 1)) - 1) << (x0 - tx0)
+            # alpha = o·exp(-sigma) < 1/255 for sigma above this (with slack): skip the exp
+            s_max = np.float32(math.log(max(float(o), ALPHA_THRESHOLD) / ALPHA_THRESHOLD) + 1e-3)
             for py in range(y0, y1 + 1):
+                r = py - ty0
+                bits = row_done[r]
+                if (bits & span) == span:
+                    continue
                 dy = v - (np.float32(py) + _F32_HALF)
-                row = (py - ty0) * tile_size - tx0
+                row = r * tile_size - tx0
                 for px in range(x0, x1 + 1):
-                    p = row + px
-                    if done[p]:
+                    if (bits >> (px - tx0)) & 1:
                         continue
+                    p = row + px
                     dx = u - (np.float32(px) + _F32_HALF)
                     sigma = _F32_HALF * (ca * dx * dx + cc * dy * dy) + cb * dx * dy
-                    if sigma < 0:
+                    if sigma < 0 or sigma > s_max:
                         continue
                     a = min(o * np.exp(-sigma), _F32_ALPHA_MAX)
                     if a < _F32_ALPHA_THR:
                         continue
                     next_T = T[p] * (1.0 - a)
                     if next_T <= TRANSMITTANCE_MIN:
-                        done[p] = True
+                        bits |= np.int64(1) << (px - tx0)
                         n_done += 1
                         continue
                     w = a * T[p]
                     for d in range(dc):
                         acc[p, d] += w * colors[g, d]
                     if with_depth:
-                        acc[p, dc] += w * depths[g]
+                        acc[p, dc] += w * dg
                     T[p] = next_T
+                row_done[r] = bits
             if n_done == n_pix:
                 break
         for py in range(ty0, min(ty0 + tile_size, height)):

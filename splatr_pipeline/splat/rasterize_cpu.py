@@ -29,6 +29,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 BACKEND_NAME = "numba"
+PROJECT_CHUNK = 8192  # Gaussians per work item of the parallel projection
 
 
 @cache
@@ -65,16 +66,23 @@ def render_numpy(
     means/scales [N,3] float32 (world metres), quats [N,4] wxyz, opacities [N] in [0,1], colors
     [N,Dc] post-activation (ignored for "D"/"ED"); viewmat [4,4] world-to-camera; K [3,3] px.
     """
+    import numba
+
     from splatr_pipeline.splat import _cpu_kernels as k
 
+    if not 1 <= tile_size <= 32:
+        raise ConfigError(f"the numba rasterizer takes tile_size 1..32, got {tile_size}")
     vm = np.asarray(viewmat, np.float64)
     Kd = np.asarray(K, np.float64)
-    m2, con, dep, radii = k.project(
-        means, quats, scales, opacities, np.ascontiguousarray(vm[:3, :3]),
-        np.ascontiguousarray(vm[:3, 3]), Kd[0, 0], Kd[1, 1], Kd[0, 2], Kd[1, 2],
-        int(width), int(height), float(near_plane), float(far_plane), float(eps2d),
-        float(radius_clip),
-    )  # fmt: skip
+    # dynamic scheduling (small chunks): on a shared CPU a thread that loses its core no
+    # longer holds up the others at the end of each parallel loop
+    with numba.parallel_chunksize(PROJECT_CHUNK):
+        m2, con, dep, radii = k.project(
+            means, quats, scales, opacities, np.ascontiguousarray(vm[:3, :3]),
+            np.ascontiguousarray(vm[:3, 3]), Kd[0, 0], Kd[1, 1], Kd[0, 2], Kd[1, 2],
+            int(width), int(height), float(near_plane), float(far_plane), float(eps2d),
+            float(radius_clip),
+        )  # fmt: skip
     boxes, offsets, ids = k.bin_tiles(m2, radii, dep, int(width), int(height), int(tile_size))
     counts = np.diff(offsets)
     order = np.argsort(-counts, kind="stable")  # busiest tiles first; empty ones get the bg
@@ -86,10 +94,12 @@ def render_numpy(
     bg = np.zeros(n_out, np.float64)
     if background is not None and with_color:
         bg[: colors.shape[1]] = background
-    out, alpha = k.composite(
-        m2, con, opacities, colors, dep, boxes, offsets, ids, order, int(width), int(height),
-        int(tile_size), with_color, with_depth, bg, render_mode in ("ED", "RGB+ED"),
-    )  # fmt: skip
+    with numba.parallel_chunksize(1):
+        out, alpha = k.composite(
+            m2, con, opacities, colors, dep, boxes, offsets, ids, order, int(width),
+            int(height), int(tile_size), with_color, with_depth, bg,
+            render_mode in ("ED", "RGB+ED"),
+        )  # fmt: skip
     proj = {"means2d": m2, "conics": con, "depths": dep, "radii": radii, "n_pairs": len(ids)}
     return out, alpha, proj
 
