@@ -29,18 +29,15 @@ _F32_ALPHA_THR = np.float32(ALPHA_THRESHOLD)
 @njit(parallel=True, cache=True, fastmath=False)
 def project(
     means, quats, scales, opac, R, t, fx, fy, cx, cy, width, height,
-    near_plane, far_plane, eps2d, radius_clip,
+    near_plane, far_plane, eps2d, radius_clip, means2d, conics, depths, radii,
 ):  # fmt: skip
     """EWA projection of N Gaussians into one pinhole camera (float64 inside).
 
-    means/scales [N,3], quats [N,4] wxyz, opac [N]; R [3,3], t [3] world-to-camera. Returns
-    means2d [N,2] px, conics [N,3], depths [N] (camera z, m), radii [N,2] int32 (0 = culled).
+    means/scales [N,3], quats [N,4] wxyz, opac [N]; R [3,3], t [3] world-to-camera. Fills
+    means2d [N,2] px, conics [N,3], depths [N] (camera z, m) and radii [N,2] int32 (0 = culled);
+    conics and radii must come zeroed (only visible Gaussians are written).
     """
     n = means.shape[0]
-    means2d = np.empty((n, 2), np.float32)
-    conics = np.zeros((n, 3), np.float32)
-    depths = np.empty(n, np.float32)
-    radii = np.zeros((n, 2), np.int32)
     tan_fovx = 0.5 * width / fx
     tan_fovy = 0.5 * height / fy
     lim_x_pos = (width - cx) / fx + 0.3 * tan_fovx
@@ -68,12 +65,11 @@ def project(
         o = float(opac[i])
         if o < ALPHA_THRESHOLD:
             continue
-        extend = min(RADIUS_SIGMAS, math.sqrt(2.0 * (math.log(o) - log_thr)))
         # cheap bound on the box before the covariance: the 2D σ along x is at most
         # |J row 0|·max scale (J's x/z is clamped to ±lim_x), likewise y; 1 % + 1 px of slack
         smax = max(float(scales[i, 0]), float(scales[i, 1]), float(scales[i, 2]))
-        bx = extend * math.sqrt((fx * rz * smax) ** 2 * jx2 + eps2d) * 1.01 + 1.0
-        by = extend * math.sqrt((fy * rz * smax) ** 2 * jy2 + eps2d) * 1.01 + 1.0
+        bx = RADIUS_SIGMAS * math.sqrt((fx * rz * smax) ** 2 * jx2 + eps2d) * 1.01 + 1.0
+        by = RADIUS_SIGMAS * math.sqrt((fy * rz * smax) ** 2 * jy2 + eps2d) * 1.01 + 1.0
         if u + bx <= 0 or u - bx >= width or v + by <= 0 or v - by >= height:
             continue
         # rotation from the normalised quaternion (wxyz), M = R_q · diag(s), Σ = M Mᵀ
@@ -120,6 +116,7 @@ def project(
         conics[i, 0] = cc / det
         conics[i, 1] = -cb / det
         conics[i, 2] = ca / det
+        extend = min(RADIUS_SIGMAS, math.sqrt(2.0 * (math.log(o) - log_thr)))
         rx = math.ceil(extend * math.sqrt(max(ca, 0.0)))
         ry = math.ceil(extend * math.sqrt(max(cc, 0.0)))
         if rx <= radius_clip and ry <= radius_clip:
@@ -128,7 +125,6 @@ def project(
             continue
         radii[i, 0] = rx
         radii[i, 1] = ry
-    return means2d, conics, depths, radii
 
 
 @njit(cache=True, fastmath=False)
@@ -163,17 +159,19 @@ def _radix_argsort_f32(keys):
 
 
 @njit(cache=True, fastmath=False)
-def bin_tiles(means2d, radii, depths, width, height, tile_size):
-    """Gaussian-tile pairs, each tile's run front to back (ties by index, like a stable sort).
+def bin_tiles(means2d, conics, radii, depths, opac, colors, width, height, tile_size):
+    """Visible Gaussians packed front to back, and their tile lists.
 
-    A Gaussian covers the pixels whose centres lie in its box (the torch ``pixels`` rule).
-    Returns boxes [N,4] int32 (x0, x1, y0, y1 inclusive), tile offsets [n_tiles+1] and the
-    Gaussian ids [M] of every pair.
+    A Gaussian covers the pixels whose centres lie in its box (the torch ``pixels`` rule); ties
+    in depth keep index order (a stable sort, as the torch path). Returns, for the nv Gaussians
+    with a non-empty box, in depth order: ``gauss`` [nv,7] float32 (u, v px; conic a, b, c;
+    opacity; depth m), ``box`` [nv,4] int32 (x0, x1, y0, y1 inclusive), ``cols`` [nv,Dc],
+    ``order`` [nv] (their Gaussian ids); then tile ``offsets`` [n_tiles+1] and ``ids`` [M]
+    (rows of ``gauss``, increasing within each tile: one run per tile, front to back).
     """
     n = means2d.shape[0]
     tw = (width + tile_size - 1) // tile_size
     th = (height + tile_size - 1) // tile_size
-    boxes = np.zeros((n, 4), np.int32)
     vis = np.empty(n, np.int64)
     nv = 0
     for i in range(n):
@@ -181,53 +179,73 @@ def bin_tiles(means2d, radii, depths, width, height, tile_size):
             continue
         u, v = means2d[i, 0], means2d[i, 1]
         rx, ry = np.float32(radii[i, 0]), np.float32(radii[i, 1])
-        x0 = min(max(math.ceil(u - rx - _F32_HALF), 0), width)
-        x1 = min(max(math.floor(u + rx - _F32_HALF), -1), width - 1)
-        y0 = min(max(math.ceil(v - ry - _F32_HALF), 0), height)
-        y1 = min(max(math.floor(v + ry - _F32_HALF), -1), height - 1)
-        if x1 < x0 or y1 < y0:
+        if math.floor(u + rx - _F32_HALF) < max(math.ceil(u - rx - _F32_HALF), 0):
             continue
-        boxes[i, 0], boxes[i, 1], boxes[i, 2], boxes[i, 3] = x0, x1, y0, y1
+        if math.floor(v + ry - _F32_HALF) < max(math.ceil(v - ry - _F32_HALF), 0):
+            continue
         vis[nv] = i
         nv += 1
     vis = vis[:nv]
-    vis = vis[_radix_argsort_f32(depths[vis])]
+    perm = _radix_argsort_f32(depths[vis])
+    order = vis[perm]
+    rank = np.empty(nv, np.int64)
+    rank[perm] = np.arange(nv)
+    dc = colors.shape[1]
+    gauss = np.empty((nv, 7), np.float32)
+    box = np.empty((nv, 4), np.int32)
+    cols = np.empty((nv, dc), np.float32)
+    # read in index order (sequential), write to depth-order rows: far fewer cache misses
+    for j in range(nv):
+        i = vis[j]
+        k = rank[j]
+        u, v = means2d[i, 0], means2d[i, 1]
+        rx, ry = np.float32(radii[i, 0]), np.float32(radii[i, 1])
+        box[k, 0] = min(max(math.ceil(u - rx - _F32_HALF), 0), width)
+        box[k, 1] = min(max(math.floor(u + rx - _F32_HALF), -1), width - 1)
+        box[k, 2] = min(max(math.ceil(v - ry - _F32_HALF), 0), height)
+        box[k, 3] = min(max(math.floor(v + ry - _F32_HALF), -1), height - 1)
+        gauss[k, 0], gauss[k, 1] = u, v
+        gauss[k, 2], gauss[k, 3], gauss[k, 4] = conics[i, 0], conics[i, 1], conics[i, 2]
+        gauss[k, 5], gauss[k, 6] = opac[i], depths[i]
+        for d in range(dc):
+            cols[k, d] = colors[i, d]
+    trange = np.empty((nv, 4), np.int32)  # tiles tx0, tx1, ty0, ty1 (inclusive)
     counts = np.zeros(tw * th + 1, np.int64)
     for k in range(nv):
-        i = vis[k]
-        for ty in range(boxes[i, 2] // tile_size, boxes[i, 3] // tile_size + 1):
-            for tx in range(boxes[i, 0] // tile_size, boxes[i, 1] // tile_size + 1):
+        tx0, tx1 = box[k, 0] // tile_size, box[k, 1] // tile_size
+        ty0, ty1 = box[k, 2] // tile_size, box[k, 3] // tile_size
+        trange[k, 0], trange[k, 1], trange[k, 2], trange[k, 3] = tx0, tx1, ty0, ty1
+        for ty in range(ty0, ty1 + 1):
+            for tx in range(tx0, tx1 + 1):
                 counts[ty * tw + tx + 1] += 1
     offsets = np.cumsum(counts)
     fill = offsets[:-1].copy()
     ids = np.empty(offsets[-1], np.int32)
     for k in range(nv):
-        i = vis[k]
-        for ty in range(boxes[i, 2] // tile_size, boxes[i, 3] // tile_size + 1):
-            for tx in range(boxes[i, 0] // tile_size, boxes[i, 1] // tile_size + 1):
+        for ty in range(trange[k, 2], trange[k, 3] + 1):
+            for tx in range(trange[k, 0], trange[k, 1] + 1):
                 key = ty * tw + tx
-                ids[fill[key]] = i
+                ids[fill[key]] = k
                 fill[key] += 1
-    return boxes, offsets, ids
+    return gauss, box, cols, order, offsets, ids
 
 
 @njit(parallel=True, cache=True, fastmath=False)
 def composite(
-    means2d, conics, opac, colors, depths, boxes, offsets, ids, tile_order,
-    width, height, tile_size, with_color, with_depth, background, normalize_depth,
+    gauss, box, cols, offsets, ids, tile_order, width, height, tile_size,
+    with_color, with_depth, background, normalize_depth,
 ):  # fmt: skip
     """Front-to-back compositing per tile (gsplat's per-pixel rules; transmittance in float64).
 
-    Work skipped only where it cannot change a pixel: finished pixels (a bit per pixel per
-    row), and the exp where sigma already puts alpha under 1/255. ``tile_size`` ≤ 32.
-
-    colors [N,Dc]; the output channels are the colours (``with_color``) then the depth
-    (``with_depth``): out [H,W,D] with the background [D] composited under it (depth channel
-    background 0) and, with ``normalize_depth``, the depth divided by alpha (expected depth);
-    alpha [H,W].
+    Inputs as :func:`bin_tiles` returns them. The output channels are the colours
+    (``with_color``) then the depth (``with_depth``): out [H,W,D] with the background [D]
+    composited under it (depth channel background 0) and, with ``normalize_depth``, the depth
+    divided by alpha (expected depth); alpha [H,W]. Work is skipped only where it cannot change
+    a pixel: finished pixels (a bit per pixel per row), and the exp where sigma already puts
+    alpha under 1/255. ``tile_size`` ≤ 32.
     """
     tw = (width + tile_size - 1) // tile_size
-    dc = colors.shape[1] if with_color else 0
+    dc = cols.shape[1] if with_color else 0
     nd = dc + (1 if with_depth else 0)
     out = np.zeros((height, width, nd), np.float32)
     alpha_out = np.zeros((height, width), np.float32)
@@ -244,14 +262,14 @@ def composite(
         n_done = 0
         for j in range(offsets[tile], offsets[tile + 1]):
             g = ids[j]
-            x0 = max(boxes[g, 0], tx0)
-            x1 = min(boxes[g, 1], tx0 + tile_size - 1)
-            y0 = max(boxes[g, 2], ty0)
-            y1 = min(boxes[g, 3], ty0 + tile_size - 1)
-            u, v = means2d[g, 0], means2d[g, 1]
-            ca, cb, cc = conics[g, 0], conics[g, 1], conics[g, 2]
-            o = opac[g]
-            dg = depths[g]
+            x0 = max(box[g, 0], tx0)
+            x1 = min(box[g, 1], tx0 + tile_size - 1)
+            y0 = max(box[g, 2], ty0)
+            y1 = min(box[g, 3], ty0 + tile_size - 1)
+            u, v = gauss[g, 0], gauss[g, 1]
+            ca, cb, cc = gauss[g, 2], gauss[g, 3], gauss[g, 4]
+            o = gauss[g, 5]
+            dg = gauss[g, 6]
             span = ((np.int64(1) << (x1 - x0 + 1)) - 1) << (x0 - tx0)
             # alpha = o·exp(-sigma) < 1/255 for sigma above this (with slack): skip the exp
             s_max = np.float32(math.log(max(float(o), ALPHA_THRESHOLD) / ALPHA_THRESHOLD) + 1e-3)
@@ -280,7 +298,7 @@ def composite(
                         continue
                     w = a * T[p]
                     for d in range(dc):
-                        acc[p, d] += w * colors[g, d]
+                        acc[p, d] += w * cols[g, d]
                     if with_depth:
                         acc[p, dc] += w * dg
                     T[p] = next_T

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import importlib.util
 import logging
+from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import cache
 from typing import TYPE_CHECKING, Any
 
@@ -29,13 +31,32 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 BACKEND_NAME = "numba"
-PROJECT_CHUNK = 8192  # Gaussians per work item of the parallel projection
 
 
 @cache
 def has_numba() -> bool:
     """True when numba is installed (its kernels compile on first use)."""
     return importlib.util.find_spec("numba") is not None
+
+
+@contextmanager
+def numba_threads(n: int) -> Iterator[None]:
+    """Temporarily run the numba kernels on ``n`` threads (n ≤ 0: leave numba's setting).
+
+    On a CPU shared with other busy processes one thread is faster than several (the
+    threads wait on each other at every parallel loop); see ``RenderConfig.cpu_threads``.
+    """
+    if n <= 0 or not has_numba():
+        yield
+        return
+    import numba
+
+    prev = numba.get_num_threads()
+    numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(prev)
 
 
 def _np32(t: Any) -> np.ndarray:
@@ -60,11 +81,14 @@ def render_numpy(
     tile_size: int = 16,
     background: np.ndarray | None = None,
     render_mode: str = "RGB",
+    proj_out: tuple[np.ndarray, ...] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray | int]]:
     """One camera, numpy in and out: (render [H,W,D], alpha [H,W], projection arrays).
 
     means/scales [N,3] float32 (world metres), quats [N,4] wxyz, opacities [N] in [0,1], colors
     [N,Dc] post-activation (ignored for "D"/"ED"); viewmat [4,4] world-to-camera; K [3,3] px.
+    ``proj_out``: (means2d [N,2], conics [N,3], depths [N], radii [N,2] int32) to fill, the
+    last and second zeroed (e.g. rows of per-camera arrays); allocated when None.
     """
     import numba
 
@@ -74,32 +98,37 @@ def render_numpy(
         raise ConfigError(f"the numba rasterizer takes tile_size 1..32, got {tile_size}")
     vm = np.asarray(viewmat, np.float64)
     Kd = np.asarray(K, np.float64)
-    # dynamic scheduling (small chunks): on a shared CPU a thread that loses its core no
-    # longer holds up the others at the end of each parallel loop
-    with numba.parallel_chunksize(PROJECT_CHUNK):
-        m2, con, dep, radii = k.project(
-            means, quats, scales, opacities, np.ascontiguousarray(vm[:3, :3]),
-            np.ascontiguousarray(vm[:3, 3]), Kd[0, 0], Kd[1, 1], Kd[0, 2], Kd[1, 2],
-            int(width), int(height), float(near_plane), float(far_plane), float(eps2d),
-            float(radius_clip),
-        )  # fmt: skip
-    boxes, offsets, ids = k.bin_tiles(m2, radii, dep, int(width), int(height), int(tile_size))
-    counts = np.diff(offsets)
-    order = np.argsort(-counts, kind="stable")  # busiest tiles first; empty ones get the bg
+    n = len(means)
+    if proj_out is None:
+        proj_out = (np.empty((n, 2), np.float32), np.zeros((n, 3), np.float32),
+                    np.empty(n, np.float32), np.zeros((n, 2), np.int32))  # fmt: skip
+    m2, con, dep, radii = proj_out
+    k.project(
+        means, quats, scales, opacities, np.ascontiguousarray(vm[:3, :3]),
+        np.ascontiguousarray(vm[:3, 3]), Kd[0, 0], Kd[1, 1], Kd[0, 2], Kd[1, 2],
+        int(width), int(height), float(near_plane), float(far_plane), float(eps2d),
+        float(radius_clip), m2, con, dep, radii,
+    )  # fmt: skip
     with_color = render_mode in ("RGB", "RGB+D", "RGB+ED")
     with_depth = render_mode != "RGB"
     if colors is None or not with_color:
         colors = np.zeros((len(means), 0), np.float32)
+    gauss, box, cols, _, offsets, ids = k.bin_tiles(
+        m2, con, radii, dep, opacities, colors, int(width), int(height), int(tile_size)
+    )
+    # every tile (empty ones get the background), dealt busiest first round-robin so that the
+    # threads' equal contiguous shares of the parallel loop hold about equal work
+    busiest = np.argsort(-np.diff(offsets), kind="stable")
+    n_thr = numba.get_num_threads()
+    order = np.concatenate([busiest[t::n_thr] for t in range(n_thr)])
     n_out = colors.shape[1] + int(with_depth)
     bg = np.zeros(n_out, np.float64)
     if background is not None and with_color:
         bg[: colors.shape[1]] = background
-    with numba.parallel_chunksize(1):
-        out, alpha = k.composite(
-            m2, con, opacities, colors, dep, boxes, offsets, ids, order, int(width),
-            int(height), int(tile_size), with_color, with_depth, bg,
-            render_mode in ("ED", "RGB+ED"),
-        )  # fmt: skip
+    out, alpha = k.composite(
+        gauss, box, cols, offsets, ids, order, int(width), int(height), int(tile_size),
+        with_color, with_depth, bg, render_mode in ("ED", "RGB+ED"),
+    )  # fmt: skip
     proj = {"means2d": m2, "conics": con, "depths": dep, "radii": radii, "n_pairs": len(ids)}
     return out, alpha, proj
 
@@ -152,7 +181,12 @@ def rasterize_numba(
     vms = viewmats.detach().cpu().double().numpy()
     Kn = Ks.detach().cpu().double().numpy()
     bgs = None if backgrounds is None else backgrounds.detach().cpu().double().numpy()
-    renders, alphas, projs = [], [], []
+    N = len(mn)
+    m2 = np.empty((C, N, 2), np.float32)
+    con = np.zeros((C, N, 3), np.float32)
+    dep = np.empty((C, N), np.float32)
+    radii = np.zeros((C, N, 2), np.int32)
+    renders, alphas, n_pairs = [], [], 0
     for c in range(C):
         op = op_all if op_all.ndim == 1 else np.ascontiguousarray(op_all[c])
         col = col_all if col_all.ndim == 2 else np.ascontiguousarray(col_all[c])
@@ -160,26 +194,23 @@ def rasterize_numba(
             mn, qt, sc, op, col, vms[c], Kn[c], width, height, near_plane=near_plane,
             far_plane=far_plane, radius_clip=radius_clip, eps2d=eps2d, tile_size=tile_size,
             background=None if bgs is None else bgs[c], render_mode=render_mode,
+            proj_out=(m2[c], con[c], dep[c], radii[c]),
         )  # fmt: skip
         renders.append(r)
         alphas.append(a[..., None])
-        projs.append(p)
-
-    def stack(key: str) -> Tensor:
-        return torch.from_numpy(np.stack([p[key] for p in projs]))
-
-    op_meta = op_all if op_all.ndim == 2 else np.repeat(op_all[None], C, axis=0)
+        n_pairs += int(p["n_pairs"])
+    op_meta = opacities.detach() if opacities.dim() == 2 else opacities.detach().expand(C, -1)
     meta = {
-        "means2d": stack("means2d"),
-        "radii": stack("radii"),
-        "depths": stack("depths"),
-        "conics": stack("conics"),
-        "opacities": torch.from_numpy(op_meta),
+        "means2d": torch.from_numpy(m2),
+        "radii": torch.from_numpy(radii),
+        "depths": torch.from_numpy(dep),
+        "conics": torch.from_numpy(con),
+        "opacities": op_meta,
         "width": width,
         "height": height,
         "tile_size": tile_size,
         "n_cameras": C,
         "gaussian_ids": None,
-        "n_pairs": sum(int(p["n_pairs"]) for p in projs),  # Gaussian-tile pairs
+        "n_pairs": n_pairs,  # Gaussian-tile pairs
     }
     return torch.from_numpy(np.stack(renders)), torch.from_numpy(np.stack(alphas)), meta
