@@ -154,8 +154,43 @@ class Rearranger:
             limit=self.config.max_pixels_per_view,
         )
 
+    def pixels_on_points(self, points: np.ndarray) -> list[tuple[float, float]]:
+        """Pixels of the current view whose observed surface lies on the perceived object (within
+        ``pick_tol_m`` of one of its node's points, within reach), the most central first."""
+        from scipy.spatial import cKDTree
+
+        from splatr_pipeline.execute.geometry import backproject
+
+        obs = self.obs
+        pts = backproject(obs.depth_m, obs.T_world_cam, obs.intrinsics)
+        ok = np.isfinite(pts).all(-1)
+        cam = np.asarray(obs.T_world_cam)[:3, 3]
+        ok &= np.linalg.norm(np.nan_to_num(pts) - cam, axis=-1) <= self.world.settings.reach_m
+        if not ok.any():
+            return []
+        ys, xs = np.nonzero(ok)
+        d, _ = cKDTree(points).query(pts[ys, xs], k=1, distance_upper_bound=self.config.pick_tol_m)
+        on = np.isfinite(d)
+        if not on.any():
+            return []
+        ys, xs = ys[on], xs[on]
+        h, w = obs.depth_m.shape
+        order = np.argsort((ys - np.median(ys)) ** 2 + (xs - np.median(xs)) ** 2, kind="stable")
+        picked: list[tuple[float, float]] = []
+        for i in order:
+            u, v = (xs[i] + 0.5) / w, (ys[i] + 0.5) / h
+            if all(abs(u - a) + abs(v - b) >= 0.03 for a, b in picked):
+                picked.append((float(u), float(v)))
+                if len(picked) >= self.config.max_pixels_per_view:
+                    break
+        return picked
+
     def views(
-        self, target: np.ndarray, radius_m: float | None = None, max_views: int | None = None
+        self,
+        target: np.ndarray,
+        radius_m: float | None = None,
+        max_views: int | None = None,
+        points: np.ndarray | None = None,
     ):
         """Generator of successive views of ``target``; each yields the pixels on it seen from
         there (possibly empty). The first view is the navigator's best spot; each retry stands
@@ -179,7 +214,8 @@ class Rearranger:
                 self.nav.look_at(target)
             self._check_budget()
             tried.append(self.nav.pose.xy.copy())
-            yield self.pixels_on(target, radius_m)
+            on = self.pixels_on_points(points) if points is not None and len(points) else []
+            yield on + [p for p in self.pixels_on(target, radius_m) if p not in on]
 
     def _other_spot(
         self, target: np.ndarray, reach: float, tried: list[np.ndarray]
@@ -242,7 +278,8 @@ class Rearranger:
         dst = np.asarray(match["goal_centroid"], dtype=np.float64)
         self._phase = "pick"
         seen = False
-        for pixels in self.views(src):
+        node_pts = _points(match.get("current_points")) if self.config.pick_on_points else None
+        for pixels in self.views(src, points=node_pts):
             out.views_tried += 1
             seen |= bool(pixels)
             for uv in pixels:
@@ -369,17 +406,6 @@ class Rearranger:
         ac, nc = self._agreement(cur_pts)
         return ag, ac, ng + nc
 
-    def _roi(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Pixel rows/cols where the evidence projects in the current view."""
-        obs = self.obs
-        uv, z = project(pts, obs.T_world_cam, obs.intrinsics)
-        ok = in_view(uv, z, margin=0.0)
-        h, w = obs.depth_m.shape
-        return (
-            np.clip((uv[ok, 1] * h).astype(int), 0, h - 1),
-            np.clip((uv[ok, 0] * w).astype(int), 0, w - 1),
-        )
-
     def _probe_pixels(
         self, cur_pts: np.ndarray, target: np.ndarray, near: list[tuple[float, float]]
     ) -> list[tuple[float, float]]:
@@ -407,12 +433,12 @@ class Rearranger:
 
     def _open_in_box(
         self, ev: np.ndarray, openness: float, fallback: tuple[float, float]
-    ) -> tuple[StepResult | None, tuple[float, float]]:
+    ) -> tuple[StepResult, tuple[float, float]]:
         """Open the part to ``openness`` where it is now: a pixel whose observed surface lies in
         the evidence's height band (± ``probe_box_margin_m``) within ``probe_box_travel_m``
         horizontally of the evidence's bounds (a drawer or door moves sideways, not up or
         down), nearest the band's middle. Tries a few such pixels (refusals change nothing),
-        then ``fallback``; (None, fallback) when the band shows nothing."""
+        then ``fallback`` (the pixel that worked last)."""
         from splatr_pipeline.execute.geometry import backproject
 
         cfg = self.config
@@ -426,33 +452,38 @@ class Rearranger:
         cam = np.asarray(obs.T_world_cam)[:3, 3]
         inside &= np.linalg.norm(pts - cam, axis=-1) <= self.world.settings.reach_m
         if inside.sum() < 3:
-            return None, fallback
+            return self._pixel_action(ActionKind.OPEN, fallback, openness=openness), fallback
         h, w = obs.depth_m.shape
         ys, xs = np.nonzero(inside)
         p = pts[ys, xs]
         mid = 0.5 * (ev.min(0) + ev.max(0))
         rank = np.abs(p[:, 2] - mid[2]) + 0.25 * np.linalg.norm(p[:, :2] - mid[None, :2], axis=1)
         tried: list[tuple[float, float]] = []
-        res = None
         for k in np.argsort(rank):
             uv = ((xs[k] + 0.5) / w, (ys[k] + 0.5) / h)
             if any(abs(uv[0] - a) + abs(uv[1] - b) < 0.05 for a, b in tried):
                 continue
             tried.append(uv)
             res = self._pixel_action(ActionKind.OPEN, uv, openness=openness)
-            if res.success or len(tried) >= cfg.probe_pixels:
+            if res.success:
                 return res, uv
-        return res, fallback
+            if len(tried) >= cfg.probe_pixels:
+                break
+        # last: the pixel that worked before
+        return self._pixel_action(ActionKind.OPEN, fallback, openness=openness), fallback
 
     def _setting_score(
-        self, goal_pts: np.ndarray, cur_pts: np.ndarray, depth0: np.ndarray, roi: tuple
+        self, goal_pts: np.ndarray, cur_pts: np.ndarray, depth0: np.ndarray
     ) -> tuple[float, float, float, float]:
-        """(score = goal - current agreement, goal agreement, current agreement, mean depth
-        change in the evidence's pixels since the untouched view, m) of the current view."""
+        """(score = goal - current agreement, goal agreement, current agreement, share of the
+        view's pixels whose depth changed since the untouched view) of the current view."""
         ag, ac, _ = self._judge(goal_pts, cur_pts)
         d = self.obs.depth_m
-        ok = (d[roi] > 0) & (depth0[roi] > 0)
-        diff = float(np.abs(d[roi] - depth0[roi])[ok].mean()) if ok.any() else 0.0
+        # the agent stands still during a sweep: only the part changes the view, so the share
+        # of pixels whose depth changed says how far the part is from its untouched state
+        ok = (d > 0) & (depth0 > 0)
+        changed = np.abs(d - depth0) > self.config.probe_tol_m
+        diff = float(changed[ok].mean()) if ok.any() else 0.0
         return ag - ac, ag, ac, diff
 
     def _probe(self, match: dict, out: MatchOutcome) -> None:
@@ -484,7 +515,6 @@ class Rearranger:
                 out.status, out.message = "already_goal", f"looks like the goal ({ag0:.2f})"
                 return
             depth0 = self.obs.depth_m.copy()
-            roi = self._roi(np.concatenate([goal_pts, cur_pts]))
             pixel, msgs = None, []
             first = cfg.probe_openness[0]
             for uv in self._probe_pixels(cur_pts, target, near)[: cfg.probe_pixels]:
@@ -500,7 +530,7 @@ class Rearranger:
                     continue
                 out.status = "not_openable"
                 return
-            tried = {first: self._setting_score(goal_pts, cur_pts, depth0, roi)}
+            tried = {first: self._setting_score(goal_pts, cur_pts, depth0)}
             last = first
             ev = np.concatenate([goal_pts, cur_pts])
             for c in cfg.probe_openness[1:]:
@@ -510,11 +540,11 @@ class Rearranger:
                 # act where the part is now: the surface inside the box the evidence spans
                 # (the part moves along it between the two states), nearest its middle
                 res, pixel = self._open_in_box(ev, c, fallback=pixel)
-                if res is None or not res.success:
-                    out.message = "lost the part" if res is None else res.message
+                if not res.success:
+                    out.message = res.message
                     break
                 last = c
-                tried[c] = self._setting_score(goal_pts, cur_pts, depth0, roi)
+                tried[c] = self._setting_score(goal_pts, cur_pts, depth0)
             best = max(tried, key=lambda c: tried[c][0])
             if tried[best][0] >= (ag0 - ac0) + cfg.probe_margin and (
                 tried[best][1] >= cfg.probe_min_goal
@@ -529,7 +559,7 @@ class Rearranger:
             )
             if final != last:
                 res, _ = self._open_in_box(ev, final, fallback=pixel)
-                if res is None or not res.success:
+                if not res.success:
                     out.status = "open_failed"
                     return
             out.status = status

@@ -22,6 +22,10 @@ class ExecuteConfig:
     max_pixels_per_view: int = 3
     #: a pixel is "on the object" when its observed 3D point is this close to the perceived centre
     object_radius_m: float = 0.12
+    #: pick at pixels whose surface is on the current node's points (within ``pick_tol_m``)
+    #: where the match carries them, before the pixels near the centre
+    pick_on_points: bool = True
+    pick_tol_m: float = 0.03
     #: the same for openable parts (drawer fronts, doors are larger)
     openable_radius_m: float = 0.3
     #: matches with a node higher than this above the camera are skipped (ceiling artefacts)

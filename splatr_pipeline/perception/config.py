@@ -235,6 +235,13 @@ class MatchConfig(_ProfileOptions):
     probe_min_change: float = 0.3
     #: match only nodes whose box evidence differs at least this much (0: off; unknown kept)
     min_change: float = 0.0
+    #: geometric: describe colours from the sensor images where the nodes' points are seen
+    #: (walkthrough for goal nodes, exploration for current nodes) instead of the detect
+    #: stage's histograms (goal side from renders); ``geo_hist_bins`` as in DetectConfig
+    geo_sensor_colour: bool = False
+    geo_hist_bins: tuple[int, int, int] = (8, 4, 4)
+    #: a move row carries this many of each node's points (the executor picks on them)
+    move_max_points: int = 256
     #: evidence points this close to a point of the other state are the unchanged surface
     evidence_tol_m: float = 0.025
 

@@ -568,10 +568,16 @@ def run_nodes(ctx: Any) -> None:
     W, H = K.width, K.height
 
     built: list[_Node] = []
+    # per side: node indices and their (centroid, size), kept in step with the nodes so that
+    # the centroid gate is one vector operation per region
+    gate_idx: dict[str, list[int]] = {"current": [], "goal": []}
+    gate_c: dict[str, np.ndarray] = {k: np.zeros((0, 3)) for k in gate_idx}
+    gate_s: dict[str, np.ndarray] = {k: np.zeros(0) for k in gate_idx}
     for r in regions:
         f = r["frame"]
+        side = r["side"]
         mask = masks.png_to_mask(r["mask_png"])
-        depth = rec.depth_m(f) if r["side"] == "current" else _goal_depth(goal, f, min_alpha)
+        depth = rec.depth_m(f) if side == "current" else _goal_depth(goal, f, min_alpha)
         pts = geometry.backproject(mask, depth, K, poses[f], cfg.max_depth_m)
         pts = geometry.cap_points(geometry.voxel_downsample(pts, cfg.voxel_m), cfg.max_points)
         if len(pts) < 3:
@@ -579,21 +585,22 @@ def run_nodes(ctx: Any) -> None:
         d = np.asarray(r["descriptor"], np.float64)
         vs = _view_score(r["bbox_px"], r["area_px"], W, H)
         c_r, size_r = pts.mean(0), _size(pts)
+        cands = gate_idx.setdefault(side, [])
+        if gate > 0 and cands:
+            dist = np.linalg.norm(gate_c[side] - c_r, axis=1)
+            near = dist <= gate * 0.5 * (size_r + gate_s[side]) + 0.05
+            cands = [cands[i] for i in np.nonzero(near)[0]]
         best, best_s = None, -np.inf
-        for n in built:
-            if n.side != r["side"]:
-                continue
-            if gate > 0:
-                c_n, size_n = n.extent()
-                if np.linalg.norm(c_r - c_n) > gate * 0.5 * (size_r + size_n) + 0.05:
-                    continue
+        for i in cands:
+            n = built[i]
             vis = float(d @ n.desc / max(np.linalg.norm(d) * np.linalg.norm(n.desc), 1e-8))
             spa = geometry.nn_ratio(pts, n.points, radius, n.tree()) if delta < 1 else 0.0
             s = delta * vis + (1 - delta) * spa
             if s > best_s:
-                best, best_s = n, s
+                best, best_s = i, s
         if best is not None and best_s > tau:
-            best.merge(
+            n = built[best]
+            n.merge(
                 r["region_id"],
                 f,
                 d,
@@ -604,41 +611,68 @@ def run_nodes(ctx: Any) -> None:
                 cfg.voxel_m,
                 cfg.max_points,
             )
+            j = gate_idx[side].index(best)
+            gate_c[side][j], gate_s[side][j] = n.extent()
         else:
-            built.append(
-                _Node(r["side"], r["region_id"], f, d, pts, r["bbox_px"], r["mask_png"], vs)
-            )
+            built.append(_Node(side, r["region_id"], f, d, pts, r["bbox_px"], r["mask_png"], vs))
+            c_n, s_n = built[-1].extent()
+            gate_idx[side].append(len(built) - 1)
+            gate_c[side] = np.vstack([gate_c.get(side, np.zeros((0, 3))), c_n[None]])
+            gate_s[side] = np.append(gate_s.get(side, np.zeros(0)), s_n)
 
     min_support = cfg.geo_min_support if geo else cfg.min_support
-    support = [1.0] * len(built)
-    if min_support > 0 and built:
+    # the costly checks run only on nodes seen often enough (the rest are dropped anyway)
+    viewed = [k for k, n in enumerate(built) if len(set(n.frames)) >= min_views]
+    cand = [built[k] for k in viewed]
+    support = [0.0] * len(built)
+    for k in viewed:
+        support[k] = 1.0
+    if min_support > 0 and cand:
         stride = int(fmeta["config"].get("frame_stride", 1))
         frames = [int(f) for f in _frames(len(rec), goal, stride)]
-        support = node_support(
-            built, regions, rec, goal, frames, min_alpha, dilate_px=2, tol_m=cfg.support_tol_m
+        sup = node_support(
+            cand, regions, rec, goal, frames, min_alpha, dilate_px=2, tol_m=cfg.support_tol_m
         )
+        for k, v in zip(viewed, sup):
+            support[k] = v
     wt_score = [1.0] * len(built)
-    if geo and cfg.geo_walkthrough_check and built and ctx.episode.has_recording("walkthrough"):
-        wt_score = walkthrough_consistency(
-            built, ctx.episode.open_recording("walkthrough"), tol_m=cfg.geo_walkthrough_tol_m
+    if geo and cfg.geo_walkthrough_check and cand and ctx.episode.has_recording("walkthrough"):
+        wt = walkthrough_consistency(
+            cand, ctx.episode.open_recording("walkthrough"), tol_m=cfg.geo_walkthrough_tol_m
         )
-    others = [_other_side_points(n, rec, goal, poses, min_alpha, cfg) for n in built]
+        for k, v in zip(viewed, wt):
+            wt_score[k] = v
+    keep = [
+        len(set(n.frames)) >= min_views
+        and support[k] >= min_support
+        and wt_score[k] >= cfg.geo_walkthrough_min_score
+        for k, n in enumerate(built)
+    ]
     empty = np.zeros((0, 3), np.float32)
-    ev_goal, ev_cur, ev_score = [empty] * len(built), [empty] * len(built), [None] * len(built)
-    if cfg.evidence and built and ctx.episode.has_recording("walkthrough"):
-        ev_goal, ev_cur, ev_score = box_evidence(
-            built, others, rec, ctx.episode.open_recording("walkthrough"), cfg
+    # the other side and the box evidence only for the nodes kept (the others are many)
+    others = [
+        _other_side_points(n, rec, goal, poses, min_alpha, cfg) if keep[k] else empty
+        for k, n in enumerate(built)
+    ]
+    ev_goal, ev_cur = [empty] * len(built), [empty] * len(built)
+    ev_score: list[float | None] = [None] * len(built)
+    live = [k for k in range(len(built)) if keep[k]]
+    if cfg.evidence and live and ctx.episode.has_recording("walkthrough"):
+        g, c, sc = box_evidence(
+            [built[k] for k in live],
+            [others[k] for k in live],
+            rec,
+            ctx.episode.open_recording("walkthrough"),
+            cfg,
         )
+        for i, k in enumerate(live):
+            ev_goal[k], ev_cur[k], ev_score[k] = g[i], c[i], sc[i]
     rows = []
     for k, n in enumerate(built):
         n_views = len(set(n.frames))
         _, bf, bbox, mpng = n.best
         other = others[k]
-        kept = (
-            n_views >= min_views
-            and support[k] >= min_support
-            and wt_score[k] >= cfg.geo_walkthrough_min_score
-        )
+        kept = keep[k]
         rows.append(
             {
                 "node_id": k,
@@ -803,6 +837,63 @@ def prune_duplicates(rows: list[dict[str, Any]], profile: str, cfg: Any) -> None
 # --- match ------------------------------------------------------------------------------------
 
 
+def sensor_colour_descriptors(
+    rows: list[dict],
+    rec: Any,
+    bins: tuple[int, int, int],
+    *,
+    tol_m: float = 0.03,
+    stride: int = 2,
+    n_points: int = 300,
+    min_pixels: int = 20,
+) -> list[np.ndarray | None]:
+    """Per node: the colour histogram of its points as a recording's camera saw them (the
+    frame that confirms most of them: sensor depth at their depth ± ``tol_m``), over the
+    confirmed pixels; None where fewer than ``min_pixels`` are confirmed. Goal nodes take the
+    walkthrough (real images of the goal state, not the splat's renders), current nodes the
+    exploration, so both sides' colours come from the same kind of image."""
+    if not rows:
+        return []
+    K, poses = rec.intrinsics, rec.poses()
+    samples = [
+        geometry.cap_points(np.asarray(r["points"], np.float32).reshape(-1, 3), n_points)
+        for r in rows
+    ]
+    owner = np.concatenate([np.full(len(p), k) for k, p in enumerate(samples)])
+    pts = np.concatenate(samples)
+    frames = list(range(0, len(rec), max(1, stride)))
+    counts = np.zeros((len(frames), len(rows)))
+
+    def confirmed(f: int, p: np.ndarray):
+        uv, z = geometry.project(p, K, poses[f])
+        u = np.floor(uv[:, 0]).astype(int)
+        v = np.floor(uv[:, 1]).astype(int)
+        ok = (z > 0.1) & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+        d = np.zeros(len(p))
+        d[ok] = rec.depth_m(f)[v[ok], u[ok]]
+        ok &= (d > 0) & (np.abs(d - z) < tol_m + 0.01 * z)
+        return ok, u, v
+
+    for i, f in enumerate(frames):
+        ok, _, _ = confirmed(f, pts)
+        counts[i] = np.bincount(owner[ok], minlength=len(rows))
+    out: list[np.ndarray | None] = []
+    for k in range(len(rows)):
+        i = int(np.argmax(counts[:, k]))
+        if counts[i, k] < min_pixels:
+            out.append(None)
+            continue
+        f = frames[i]
+        ok, u, v = confirmed(f, np.asarray(rows[k]["points"], np.float32).reshape(-1, 3))
+        mask = np.zeros((K.height, K.width), bool)
+        mask[v[ok], u[ok]] = True
+        if mask.sum() < min_pixels:
+            out.append(None)
+            continue
+        out.append(descriptors.colour_histogram(rec.rgb(f), mask, bins))
+    return out
+
+
 def similarity_matrix(cur: list[dict], gol: list[dict], profile: str, cfg: Any) -> np.ndarray:
     """[len(cur), len(gol)]: descriptor cosine (foundation); colour·w + shape·(1−w) (geometric)."""
     if not cur or not gol:
@@ -913,6 +1004,19 @@ def run_match(ctx: Any) -> None:
     gol = [r for r in rows if r["kept"] and r["side"] == "goal" and changed(r, cfg.min_change)]
     if cfg.method not in matching.MATCHERS:
         raise ConfigError(f"unknown matcher {cfg.method!r}; expected {sorted(matching.MATCHERS)}")
+    dim = int(rmeta["descriptor_dim"])
+    if profile == "geometric" and cfg.geo_sensor_colour and int(np.prod(cfg.geo_hist_bins)) == dim:
+        # colours from sensor images on both sides (a goal node's own descriptor is taken from
+        # splat renders, blurry where the splat is untrained)
+        for side_rows, stage in ((cur, "unshuffle"), (gol, "walkthrough")):
+            if not side_rows or not ctx.episode.has_recording(stage):
+                continue
+            got = sensor_colour_descriptors(
+                side_rows, ctx.episode.open_recording(stage), tuple(cfg.geo_hist_bins)
+            )
+            for r, dsc in zip(side_rows, got):
+                if dsc is not None:
+                    r["descriptor"] = dsc.tolist()
     sim = similarity_matrix(cur, gol, profile, cfg)
     thr = cfg.geo_min_similarity if profile == "geometric" else cfg.min_similarity
     pairs = matching.MATCHERS[cfg.method](sim, thr)
@@ -943,7 +1047,11 @@ def run_match(ctx: Any) -> None:
             open_max_displacement_m=cfg.open_max_displacement_m,
             open_max_gap_m=cfg.open_max_gap_m,
         )
-        ev_g, ev_c = open_evidence(a, b) if kind == "open" else ([], [])
+        if kind == "open":
+            ev_g, ev_c = open_evidence(a, b)
+        else:  # a move: the two nodes' own points (where to pick, where it goes)
+            ev_g = geometry.cap_points(pb_, cfg.move_max_points).tolist()
+            ev_c = geometry.cap_points(pa_, cfg.move_max_points).tolist()
         out.append(
             {
                 "match_id": k,
@@ -964,7 +1072,7 @@ def run_match(ctx: Any) -> None:
                 "goal_bbox": b["best_bbox_px"],
                 "pair_match_id": -1,
                 "priority": 0.0,
-                # an open pair's evidence: what changed in the two nodes' boxes, either side
+                # open: what changed in the two nodes' boxes, either side; move: node points
                 "current_points": ev_c,
                 "goal_points": ev_g,
             }

@@ -122,8 +122,8 @@ MATCHES = TableSpec(
             # where that move was not carried out
             ("pair_match_id", pa.int32()),
             ("priority", pa.float32()),  # probes: larger first (views the node was seen in)
-            # the surface where it is now / where it was in the goal (world, m): the executor
-            # keeps the openness whose observation agrees with the goal surface
+            # open/probe: the surface only now / only in the goal (world, m), the executor keeps
+            # the openness whose view agrees with the goal surface; move: the two nodes' points
             ("current_points", pa.list_(VEC3)),
             ("goal_points", pa.list_(VEC3)),
         ]
