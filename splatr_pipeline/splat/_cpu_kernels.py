@@ -164,8 +164,8 @@ def bin_tiles(means2d, conics, radii, depths, opac, colors, width, height, tile_
 
     A Gaussian covers the pixels whose centres lie in its box (the torch ``pixels`` rule); ties
     in depth keep index order (a stable sort, as the torch path). Returns, for the nv Gaussians
-    with a non-empty box, in depth order: ``gauss`` [nv,7] float32 (u, v px; conic a, b, c;
-    opacity; depth m), ``box`` [nv,4] int32 (x0, x1, y0, y1 inclusive), ``cols`` [nv,Dc],
+    with a non-empty box, in depth order: ``gauss`` [nv,8] float32 (u, v px; conic a, b, c;
+    opacity; depth m; the sigma above which alpha < 1/255), ``box`` [nv,4] int32 (x0, x1, y0, y1 inclusive), ``cols`` [nv,Dc],
     ``order`` [nv] (their Gaussian ids); then tile ``offsets`` [n_tiles+1] and ``ids`` [M]
     (rows of ``gauss``, increasing within each tile: one run per tile, front to back).
     """
@@ -191,7 +191,7 @@ def bin_tiles(means2d, conics, radii, depths, opac, colors, width, height, tile_
     rank = np.empty(nv, np.int64)
     rank[perm] = np.arange(nv)
     dc = colors.shape[1]
-    gauss = np.empty((nv, 7), np.float32)
+    gauss = np.empty((nv, 8), np.float32)
     box = np.empty((nv, 4), np.int32)
     cols = np.empty((nv, dc), np.float32)
     # read in index order (sequential), write to depth-order rows: far fewer cache misses
@@ -207,6 +207,8 @@ def bin_tiles(means2d, conics, radii, depths, opac, colors, width, height, tile_
         gauss[k, 0], gauss[k, 1] = u, v
         gauss[k, 2], gauss[k, 3], gauss[k, 4] = conics[i, 0], conics[i, 1], conics[i, 2]
         gauss[k, 5], gauss[k, 6] = opac[i], depths[i]
+        # alpha = o·exp(-sigma) < 1/255 for sigma above this (with slack)
+        gauss[k, 7] = math.log(max(float(opac[i]), ALPHA_THRESHOLD) / ALPHA_THRESHOLD) + 1e-3
         for d in range(dc):
             cols[k, d] = colors[i, d]
     trange = np.empty((nv, 4), np.int32)  # tiles tx0, tx1, ty0, ty1 (inclusive)
@@ -270,9 +272,11 @@ def composite(
             ca, cb, cc = gauss[g, 2], gauss[g, 3], gauss[g, 4]
             o = gauss[g, 5]
             dg = gauss[g, 6]
+            s_max = gauss[g, 7]  # the exp is skipped above this sigma
+            c0 = cols[g, 0] if dc == 3 else np.float32(0)
+            c1 = cols[g, 1] if dc == 3 else np.float32(0)
+            c2 = cols[g, 2] if dc == 3 else np.float32(0)
             span = ((np.int64(1) << (x1 - x0 + 1)) - 1) << (x0 - tx0)
-            # alpha = o·exp(-sigma) < 1/255 for sigma above this (with slack): skip the exp
-            s_max = np.float32(math.log(max(float(o), ALPHA_THRESHOLD) / ALPHA_THRESHOLD) + 1e-3)
             for py in range(y0, y1 + 1):
                 r = py - ty0
                 bits = row_done[r]
@@ -297,8 +301,13 @@ def composite(
                         n_done += 1
                         continue
                     w = a * T[p]
-                    for d in range(dc):
-                        acc[p, d] += w * cols[g, d]
+                    if dc == 3:
+                        acc[p, 0] += w * c0
+                        acc[p, 1] += w * c1
+                        acc[p, 2] += w * c2
+                    else:
+                        for d in range(dc):
+                            acc[p, d] += w * cols[g, d]
                     if with_depth:
                         acc[p, dc] += w * dg
                     T[p] = next_T

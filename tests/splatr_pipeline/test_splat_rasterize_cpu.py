@@ -95,6 +95,19 @@ def test_per_camera_colors_and_opacities():
     assert max_diff(rn, rt) < TOL and max_diff(an, at) < TOL
 
 
+def test_feature_channels_and_tile_size():
+    """Colours of any width (not only RGB) and another tile size give the same images."""
+    means, quats, scales, opac, _, vms, Ks = scene(90, 30, 22, n_cams=2, seed=5)
+    feats = torch.rand(len(means), 5, generator=torch.Generator().manual_seed(6))
+    args = [means, quats, scales, opac, feats, vms, Ks]
+    rt, at, _ = rasterize_torch(*args, 30, 22, render_mode="RGB+ED")
+    for tile_size in (16, 8):
+        rn, an, _ = rasterization(*args, 30, 22, backend="numba", render_mode="RGB+ED",
+                                  tile_size=tile_size)  # fmt: skip
+        assert rn.shape == (2, 22, 30, 6)
+        assert max_diff(rn, rt) < TOL and max_diff(an, at) < TOL
+
+
 def test_transmittance_cutoff_and_alpha_clamp():
     """An opaque stack: the front Gaussian gives 0.999, the next one finishes the pixel."""
     n = 6
