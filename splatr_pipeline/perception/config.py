@@ -185,7 +185,7 @@ class NodesConfig(_ProfileOptions):
     #: box inflated by ``evidence_margin_m``; points closer than ``evidence_tol_m`` count as the
     #: same surface; fewer than ``evidence_min_points`` on a side leaves the score null
     evidence: bool = True
-    evidence_stride_px: int = 2
+    evidence_stride_px: int = 4
     evidence_margin_m: float = 0.03
     evidence_tol_m: float = 0.025
     evidence_min_points: int = 30

@@ -15,6 +15,7 @@ recording (no ground truth) and the ``render`` stage's goal views. Outputs per s
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from dataclasses import asdict
@@ -379,6 +380,7 @@ def node_support(
     dilate_px: int = 2,
     tol_m: float = 0.05,
     n_points: int = 400,
+    goal_depth: Any = None,
 ) -> list[float]:
     """Per node: the share of frames that see its points (in view, on that side's surface) in
     which they also fall in a changed region of its side. A real change is detected wherever it
@@ -392,27 +394,35 @@ def node_support(
         m = masks.png_to_mask(r["mask_png"])
         changed[key] = changed[key] | m if key in changed else m
     changed = {k: ndimage.binary_dilation(v, iterations=dilate_px) for k, v in changed.items()}
-    seen = np.zeros(len(built))
-    hit = np.zeros(len(built))
-    samples = [geometry.cap_points(n.points, n_points) for n in built]
+    n = len(built)
+    seen = np.zeros(n)
+    hit = np.zeros(n)
+    samples = [geometry.cap_points(b.points, n_points) for b in built]
+    owner = np.concatenate([np.full(len(p), k) for k, p in enumerate(samples)])
+    pts = np.concatenate(samples)
+    is_cur = np.array([b.side == "current" for b in built])[owner]
+    need = np.maximum(5, 0.2 * np.array([len(p) for p in samples]))
     for f in frames:
         obs_d = rec.depth_m(f)
-        goal_d = _goal_depth(goal, f, min_alpha)
-        for k, n in enumerate(built):
-            uv, z = geometry.project(samples[k], K, poses[f])
-            u = np.floor(uv[:, 0]).astype(int)
-            v = np.floor(uv[:, 1]).astype(int)
-            ok = (z > 0.05) & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
-            if ok.sum() < max(5, 0.2 * len(z)):
-                continue
-            surf = (obs_d if n.side == "current" else goal_d)[v[ok], u[ok]]
-            on = np.abs(surf - z[ok]) < tol_m + 0.02 * z[ok]
-            if on.sum() < max(5, 0.2 * len(z)):
-                continue
-            seen[k] += 1
-            m = changed.get((f, n.side))
-            if m is not None and m[v[ok][on], u[ok][on]].mean() >= 0.3:
-                hit[k] += 1
+        goal_d = goal_depth(f) if goal_depth is not None else _goal_depth(goal, f, min_alpha)
+        uv, z = geometry.project(pts, K, poses[f])
+        u = np.floor(uv[:, 0]).astype(int)
+        v = np.floor(uv[:, 1]).astype(int)
+        ok = (z > 0.05) & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+        uo, vo = np.where(ok, u, 0), np.where(ok, v, 0)
+        surf = np.where(is_cur, obs_d[vo, uo], goal_d[vo, uo])
+        on = ok & (np.abs(surf - z) < tol_m + 0.02 * z)
+        n_ok = np.bincount(owner[ok], minlength=n)
+        n_on = np.bincount(owner[on], minlength=n)
+        look = (n_ok >= need) & (n_on >= need)
+        seen += look
+        inside = np.zeros(len(pts))
+        for side, sel in (("current", is_cur), ("goal", ~is_cur)):
+            m = changed.get((f, side))
+            if m is not None:
+                inside[sel] = m[vo[sel], uo[sel]]
+        share = np.bincount(owner[on], weights=inside[on], minlength=n) / np.maximum(n_on, 1)
+        hit += look & (share >= 0.3)
     return [float(h / s) if s else 0.0 for h, s in zip(hit, seen)]
 
 
@@ -500,10 +510,9 @@ def _recording_points_in_boxes(
         pw = pw[np.all((pw >= lo_all) & (pw <= hi_all), axis=1)]
         if not len(pw):
             continue
-        for k, (lo, hi) in enumerate(boxes):
-            sel = np.all((pw >= lo) & (pw <= hi), axis=1)
-            if sel.any():
-                found[k].append(pw[sel].astype(np.float32))
+        inside = np.all((pw[:, None] >= boxes[None, :, 0]) & (pw[:, None] <= boxes[None, :, 1]), -1)
+        for k in np.nonzero(inside.any(0))[0]:
+            found[k].append(pw[inside[:, k]].astype(np.float32))
     out = []
     for parts in found:
         if not parts:
@@ -567,6 +576,12 @@ def run_nodes(ctx: Any) -> None:
     K, poses = rec.intrinsics, rec.poses()
     W, H = K.width, K.height
 
+    @functools.lru_cache(maxsize=4)
+    def goal_depth(f: int) -> np.ndarray:
+        d = _goal_depth(goal, f, min_alpha)
+        d.flags.writeable = False
+        return d
+
     built: list[_Node] = []
     # per side: node indices and their (centroid, size), kept in step with the nodes so that
     # the centroid gate is one vector operation per region
@@ -577,7 +592,7 @@ def run_nodes(ctx: Any) -> None:
         f = r["frame"]
         side = r["side"]
         mask = masks.png_to_mask(r["mask_png"])
-        depth = rec.depth_m(f) if side == "current" else _goal_depth(goal, f, min_alpha)
+        depth = rec.depth_m(f) if side == "current" else goal_depth(f)
         pts = geometry.backproject(mask, depth, K, poses[f], cfg.max_depth_m)
         pts = geometry.cap_points(geometry.voxel_downsample(pts, cfg.voxel_m), cfg.max_points)
         if len(pts) < 3:
@@ -631,7 +646,15 @@ def run_nodes(ctx: Any) -> None:
         stride = int(fmeta["config"].get("frame_stride", 1))
         frames = [int(f) for f in _frames(len(rec), goal, stride)]
         sup = node_support(
-            cand, regions, rec, goal, frames, min_alpha, dilate_px=2, tol_m=cfg.support_tol_m
+            cand,
+            regions,
+            rec,
+            goal,
+            frames,
+            min_alpha,
+            dilate_px=2,
+            tol_m=cfg.support_tol_m,
+            goal_depth=goal_depth,
         )
         for k, v in zip(viewed, sup):
             support[k] = v
