@@ -28,36 +28,38 @@ _F32_ALPHA_THR = np.float32(ALPHA_THRESHOLD)
 
 @njit(parallel=True, cache=True, fastmath=False)
 def project(
-    means, quats, scales, opac, R, t, fx, fy, cx, cy, width, height,
+    means_cam, quats, scales, opac, R, fx, fy, cx, cy, width, height,
     near_plane, far_plane, eps2d, radius_clip, means2d, conics, depths, radii,
 ):  # fmt: skip
-    """EWA projection of N Gaussians into one pinhole camera (float64 inside).
+    """EWA projection of N Gaussians into one pinhole camera.
 
-    means/scales [N,3], quats [N,4] wxyz, opac [N]; R [3,3], t [3] world-to-camera. Fills
-    means2d [N,2] px, conics [N,3], depths [N] (camera z, m) and radii [N,2] int32 (0 = culled);
-    conics and radii must come zeroed (only visible Gaussians are written).
+    means_cam [N,3] float32: the centres in the camera frame (world-to-camera applied by the
+    caller, as the torch path's einsum, so that both round alike); scales [N,3], quats [N,4]
+    wxyz, opac [N]; R [3,3] world-to-camera rotation; fx, fy, cx, cy float32. The pixel
+    position and the Jacobian are computed in float32 in the torch path's order (a last-bit
+    difference there moves pixels across the 1/255 alpha cut-off), the covariance in float64.
+    Fills means2d [N,2] px, conics [N,3], depths [N] (camera z, m) and radii [N,2] int32
+    (0 = culled); conics and radii must come zeroed (only visible Gaussians are written).
     """
-    n = means.shape[0]
-    tan_fovx = 0.5 * width / fx
-    tan_fovy = 0.5 * height / fy
-    lim_x_pos = (width - cx) / fx + 0.3 * tan_fovx
-    lim_x_neg = cx / fx + 0.3 * tan_fovx
-    lim_y_pos = (height - cy) / fy + 0.3 * tan_fovy
-    lim_y_neg = cy / fy + 0.3 * tan_fovy
+    n = means_cam.shape[0]
+    f32 = np.float32
+    tan_fovx = f32(0.5 * width) / fx
+    tan_fovy = f32(0.5 * height) / fy
+    lim_x_pos = (f32(width) - cx) / fx + f32(0.3) * tan_fovx
+    lim_x_neg = cx / fx + f32(0.3) * tan_fovx
+    lim_y_pos = (f32(height) - cy) / fy + f32(0.3) * tan_fovy
+    lim_y_neg = cy / fy + f32(0.3) * tan_fovy
     log_thr = math.log(ALPHA_THRESHOLD)
-    jx2 = 1.0 + max(lim_x_pos**2, lim_x_neg**2)
-    jy2 = 1.0 + max(lim_y_pos**2, lim_y_neg**2)
+    jx2 = 1.0 + max(float(lim_x_pos) ** 2, float(lim_x_neg) ** 2)
+    jy2 = 1.0 + max(float(lim_y_pos) ** 2, float(lim_y_neg) ** 2)
     for i in prange(n):
-        mx, my, mz = float(means[i, 0]), float(means[i, 1]), float(means[i, 2])
-        x = R[0, 0] * mx + R[0, 1] * my + R[0, 2] * mz + t[0]
-        y = R[1, 0] * mx + R[1, 1] * my + R[1, 2] * mz + t[1]
-        z = R[2, 0] * mx + R[2, 1] * my + R[2, 2] * mz + t[2]
+        x, y, z = means_cam[i, 0], means_cam[i, 1], means_cam[i, 2]
         depths[i] = z
         if not (z >= near_plane and z <= far_plane):
             means2d[i, 0] = fx * x + cx  # torch divides by 1 for out-of-range z
             means2d[i, 1] = fy * y + cy
             continue
-        rz = 1.0 / z
+        rz = f32(1.0) / z
         u = fx * x * rz + cx
         v = fy * y * rz + cy
         means2d[i, 0] = u
@@ -65,11 +67,12 @@ def project(
         o = float(opac[i])
         if o < ALPHA_THRESHOLD:
             continue
+        frz = float(rz)
         # cheap bound on the box before the covariance: the 2D σ along x is at most
         # |J row 0|·max scale (J's x/z is clamped to ±lim_x), likewise y; 1 % + 1 px of slack
         smax = max(float(scales[i, 0]), float(scales[i, 1]), float(scales[i, 2]))
-        bx = RADIUS_SIGMAS * math.sqrt((fx * rz * smax) ** 2 * jx2 + eps2d) * 1.01 + 1.0
-        by = RADIUS_SIGMAS * math.sqrt((fy * rz * smax) ** 2 * jy2 + eps2d) * 1.01 + 1.0
+        bx = RADIUS_SIGMAS * math.sqrt((fx * frz * smax) ** 2 * jx2 + eps2d) * 1.01 + 1.0
+        by = RADIUS_SIGMAS * math.sqrt((fy * frz * smax) ** 2 * jy2 + eps2d) * 1.01 + 1.0
         if u + bx <= 0 or u - bx >= width or v + by <= 0 or v - by >= height:
             continue
         # rotation from the normalised quaternion (wxyz), M = R_q · diag(s), Σ = M Mᵀ
@@ -102,8 +105,8 @@ def project(
         w22 = R[2, 0] * m02 + R[2, 1] * m12 + R[2, 2] * m22
         tx = z * min(lim_x_pos, max(-lim_x_neg, x * rz))
         ty = z * min(lim_y_pos, max(-lim_y_neg, y * rz))
-        j00, j02 = fx * rz, -fx * tx * rz * rz
-        j11, j12 = fy * rz, -fy * ty * rz * rz
+        j00, j02 = float(fx * rz), float(-fx * tx * rz * rz)
+        j11, j12 = float(fy * rz), float(-fy * ty * rz * rz)
         # rows of J W (2x3): the 2D covariance is (J W)(J W)ᵀ
         a0, a1, a2 = j00 * w00 + j02 * w20, j00 * w01 + j02 * w21, j00 * w02 + j02 * w22
         b0, b1, b2 = j11 * w10 + j12 * w20, j11 * w11 + j12 * w21, j11 * w12 + j12 * w22
@@ -121,7 +124,8 @@ def project(
         ry = math.ceil(extend * math.sqrt(max(cc, 0.0)))
         if rx <= radius_clip and ry <= radius_clip:
             continue
-        if u + rx <= 0 or u - rx >= width or v + ry <= 0 or v - ry >= height:
+        frx, fry = f32(rx), f32(ry)  # the torch path tests these in float32
+        if u + frx <= 0 or u - frx >= width or v + fry <= 0 or v - fry >= height:
             continue
         radii[i, 0] = rx
         radii[i, 1] = ry

@@ -82,6 +82,7 @@ def render_numpy(
     background: np.ndarray | None = None,
     render_mode: str = "RGB",
     proj_out: tuple[np.ndarray, ...] | None = None,
+    means_cam: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray | int]]:
     """One camera, numpy in and out: (render [H,W,D], alpha [H,W], projection arrays).
 
@@ -89,6 +90,8 @@ def render_numpy(
     [N,Dc] post-activation (ignored for "D"/"ED"); viewmat [4,4] world-to-camera; K [3,3] px.
     ``proj_out``: (means2d [N,2], conics [N,3], depths [N], radii [N,2] int32) to fill, the
     last and second zeroed (e.g. rows of per-camera arrays); allocated when None.
+    ``means_cam`` [N,3] float32: the centres already in the camera frame (computed here in
+    float32 when None; :func:`rasterize_numba` passes the torch path's own einsum).
     """
     import numba
 
@@ -97,17 +100,19 @@ def render_numpy(
     if not 1 <= tile_size <= 32:
         raise ConfigError(f"the numba rasterizer takes tile_size 1..32, got {tile_size}")
     vm = np.asarray(viewmat, np.float64)
-    Kd = np.asarray(K, np.float64)
+    K32 = np.asarray(K, np.float32)
+    if means_cam is None:
+        vm32 = vm.astype(np.float32)
+        means_cam = np.ascontiguousarray(means @ vm32[:3, :3].T + vm32[:3, 3], np.float32)
     n = len(means)
     if proj_out is None:
         proj_out = (np.empty((n, 2), np.float32), np.zeros((n, 3), np.float32),
                     np.empty(n, np.float32), np.zeros((n, 2), np.int32))  # fmt: skip
     m2, con, dep, radii = proj_out
     k.project(
-        means, quats, scales, opacities, np.ascontiguousarray(vm[:3, :3]),
-        np.ascontiguousarray(vm[:3, 3]), Kd[0, 0], Kd[1, 1], Kd[0, 2], Kd[1, 2],
-        int(width), int(height), float(near_plane), float(far_plane), float(eps2d),
-        float(radius_clip), m2, con, dep, radii,
+        means_cam, quats, scales, opacities, np.ascontiguousarray(vm[:3, :3]), K32[0, 0],
+        K32[1, 1], K32[0, 2], K32[1, 2], int(width), int(height), float(near_plane),
+        float(far_plane), float(eps2d), float(radius_clip), m2, con, dep, radii,
     )  # fmt: skip
     with_color = render_mode in ("RGB", "RGB+D", "RGB+ED")
     with_depth = render_mode != "RGB"
@@ -178,8 +183,14 @@ def rasterize_numba(
     C = viewmats.shape[0]
     mn, qt, sc = _np32(means), _np32(quats), _np32(scales)
     op_all, col_all = _np32(opacities), _np32(colors)
-    vms = viewmats.detach().cpu().double().numpy()
-    Kn = Ks.detach().cpu().double().numpy()
+    vm_t = viewmats.detach().cpu()
+    vms = vm_t.double().numpy()
+    Kn = Ks.detach().cpu().float().numpy()
+    # camera-frame centres exactly as project_gaussians computes them (same rounding)
+    with torch.no_grad():
+        m_t = means.detach().cpu()
+        R_cw, t_cw = vm_t[:, :3, :3].to(m_t.dtype), vm_t[:, :3, 3].to(m_t.dtype)
+        mean_c = (torch.einsum("cij,nj->cni", R_cw, m_t) + t_cw[:, None, :]).float().numpy()
     bgs = None if backgrounds is None else backgrounds.detach().cpu().double().numpy()
     N = len(mn)
     m2 = np.empty((C, N, 2), np.float32)
@@ -194,7 +205,7 @@ def rasterize_numba(
             mn, qt, sc, op, col, vms[c], Kn[c], width, height, near_plane=near_plane,
             far_plane=far_plane, radius_clip=radius_clip, eps2d=eps2d, tile_size=tile_size,
             background=None if bgs is None else bgs[c], render_mode=render_mode,
-            proj_out=(m2[c], con[c], dep[c], radii[c]),
+            proj_out=(m2[c], con[c], dep[c], radii[c]), means_cam=mean_c[c],
         )  # fmt: skip
         renders.append(r)
         alphas.append(a[..., None])
