@@ -7,7 +7,9 @@ walkthrough recording is fused into a point cloud (SplatR voxels) and initialise
 its unshuffle poses when the recording has them (else the walkthrough's); ``--splat PLY:REC``
 adds a trained splat rendered at the poses of recording REC. Also reports the parity of the two
 backends (max |difference| of RGB, alpha and depth where alpha > 1e-3, and the fraction of pixels
-differing by more than 1e-4). Prints one JSON object (and writes it to ``--out``).
+differing by more than 1e-4). CPU times (this process) beside wall times: on a CPU shared with
+other jobs the one-thread CPU time is what a free core would take. Prints one JSON object (and
+writes it to ``--out``).
 
     python bench/bench_render_cpu.py
     python bench/bench_render_cpu.py --sizes 20000 100000 --room .cache/splat_bench/rooms/*/walkthrough
@@ -49,8 +51,9 @@ def random_scene(n: int, width: int, seed: int = 0):
     return (means, quats, scales, opac, cols), torch.eye(4)[None], K
 
 
-def time_backend(gauss, vms, K, width, height, backend, n_frames, reps=1) -> tuple[float, list]:
-    """Median ms per frame over the first ``n_frames`` cameras (after one warm-up render)."""
+def time_backend(gauss, vms, K, width, height, backend, n_frames, reps=1) -> tuple:
+    """Median wall and CPU (this process) ms per frame over the first ``n_frames`` cameras
+    (after one warm-up render), and the renders."""
     import torch
 
     from splatr_pipeline.splat.rasterize import rasterization
@@ -58,15 +61,16 @@ def time_backend(gauss, vms, K, width, height, backend, n_frames, reps=1) -> tup
     kw = {"render_mode": "RGB+ED", "near_plane": 0.05, "backend": backend}
     with torch.no_grad():
         rasterization(*gauss, vms[:1], K[None], width, height, **kw)  # warm-up (JIT, caches)
-        times, outs = [], []
+        times, cpu, outs = [], [], []
         for r in range(reps):
             for i in range(min(n_frames, len(vms))):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 rc, ra, _ = rasterization(*gauss, vms[i : i + 1], K[None], width, height, **kw)
                 times.append(1000 * (time.perf_counter() - t0))
+                cpu.append(1000 * (time.process_time() - c0))
                 if r == 0:
                     outs.append((rc[0], ra[0, ..., 0]))
-    return statistics.median(times), outs
+    return statistics.median(times), statistics.median(cpu), outs
 
 
 def parity(a: list, b: list) -> dict:
@@ -89,18 +93,21 @@ def compare(gauss, vms, K, width, height, args) -> dict:
     import torch
 
     n_t = min(args.torch_frames, len(vms))
-    t_ms, t_out = time_backend(gauss, vms, K, width, height, "torch", n_t)
-    n_ms, n_out = time_backend(gauss, vms, K, width, height, "numba", args.frames, args.reps)
+    t_ms, t_cpu, t_out = time_backend(gauss, vms, K, width, height, "torch", n_t)
+    n_ms, n_cpu, n_out = time_backend(gauss, vms, K, width, height, "numba", args.frames,
+                                      args.reps)  # fmt: skip
     out = {"n_gaussians": len(gauss[0]), "torch_ms_median": t_ms, "torch_frames": n_t,
            "numba_ms_median": n_ms, "numba_frames": min(args.frames, len(vms)),
-           "speedup": t_ms / n_ms}  # fmt: skip
+           "speedup": t_ms / n_ms, "torch_cpu_ms_median": t_cpu,
+           "numba_cpu_ms_median": n_cpu}  # fmt: skip
     if args.numba_one_thread:
         import numba
 
         prev = numba.get_num_threads()
         numba.set_num_threads(1)
-        out["numba_1thread_ms_median"], _ = time_backend(gauss, vms, K, width, height, "numba",
-                                                         args.frames, args.reps)  # fmt: skip
+        w1, c1, _ = time_backend(gauss, vms, K, width, height, "numba", args.frames, args.reps)
+        out["numba_1thread_ms_median"], out["numba_1thread_cpu_ms_median"] = w1, c1
+        out["speedup_1thread_cpu"] = t_cpu / c1
         numba.set_num_threads(prev)
     out["parity_vs_torch"] = parity(n_out[:n_t], t_out)
     out["mean_alpha"] = float(torch.stack([o[1] for o in n_out]).mean())

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import importlib.util
 import logging
+import os
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import cache
@@ -59,6 +61,32 @@ def numba_threads(n: int) -> Iterator[None]:
         numba.set_num_threads(prev)
 
 
+_LAUNCH_LOCK = threading.Lock()  # the workqueue layer must not be entered by two threads
+
+
+@cache
+def _kernels() -> Any:
+    """The compiled kernels module; first picks numba's ``workqueue`` threading layer.
+
+    numba's default here is OpenMP, whose threads spin between parallel loops: on a CPU shared
+    with other busy processes a spinning thread takes the core the working one needs (a small
+    224² frame took 32 ms with two threads instead of 3 ms with one). The workqueue layer's
+    threads sleep instead. Left alone when ``NUMBA_THREADING_LAYER`` is set or numba already
+    launched its threads; kernel launches are serialised by a lock (workqueue is not
+    thread-safe).
+    """
+    import numba
+
+    if "NUMBA_THREADING_LAYER" not in os.environ:
+        try:
+            numba.threading_layer()  # raises until the first parallel launch
+        except ValueError:
+            numba.config.THREADING_LAYER = "workqueue"
+    from splatr_pipeline.splat import _cpu_kernels
+
+    return _cpu_kernels
+
+
 def _np32(t: Any) -> np.ndarray:
     return np.ascontiguousarray(t.detach().cpu().numpy(), dtype=np.float32)
 
@@ -95,8 +123,7 @@ def render_numpy(
     """
     import numba
 
-    from splatr_pipeline.splat import _cpu_kernels as k
-
+    k = _kernels()
     if not 1 <= tile_size <= 32:
         raise ConfigError(f"the numba rasterizer takes tile_size 1..32, got {tile_size}")
     vm = np.asarray(viewmat, np.float64)
@@ -109,11 +136,12 @@ def render_numpy(
         proj_out = (np.empty((n, 2), np.float32), np.zeros((n, 3), np.float32),
                     np.empty(n, np.float32), np.zeros((n, 2), np.int32))  # fmt: skip
     m2, con, dep, radii = proj_out
-    k.project(
-        means_cam, quats, scales, opacities, np.ascontiguousarray(vm[:3, :3]), K32[0, 0],
-        K32[1, 1], K32[0, 2], K32[1, 2], int(width), int(height), float(near_plane),
-        float(far_plane), float(eps2d), float(radius_clip), m2, con, dep, radii,
-    )  # fmt: skip
+    with _LAUNCH_LOCK:
+        k.project(
+            means_cam, quats, scales, opacities, np.ascontiguousarray(vm[:3, :3]), K32[0, 0],
+            K32[1, 1], K32[0, 2], K32[1, 2], int(width), int(height), float(near_plane),
+            float(far_plane), float(eps2d), float(radius_clip), m2, con, dep, radii,
+        )  # fmt: skip
     with_color = render_mode in ("RGB", "RGB+D", "RGB+ED")
     with_depth = render_mode != "RGB"
     if colors is None or not with_color:
@@ -130,10 +158,11 @@ def render_numpy(
     bg = np.zeros(n_out, np.float64)
     if background is not None and with_color:
         bg[: colors.shape[1]] = background
-    out, alpha = k.composite(
-        gauss, box, cols, offsets, ids, order, int(width), int(height), int(tile_size),
-        with_color, with_depth, bg, render_mode in ("ED", "RGB+ED"),
-    )  # fmt: skip
+    with _LAUNCH_LOCK:
+        out, alpha = k.composite(
+            gauss, box, cols, offsets, ids, order, int(width), int(height), int(tile_size),
+            with_color, with_depth, bg, render_mode in ("ED", "RGB+ED"),
+        )  # fmt: skip
     proj = {"means2d": m2, "conics": con, "depths": dep, "radii": radii, "n_pairs": len(ids)}
     return out, alpha, proj
 

@@ -78,8 +78,10 @@ def test_matches_torch_and_dense_reference(render_mode):
         rd = rd.clone()
         rd[..., :3] = rd[..., :3] + (1 - ad) * bg[:, None, None, :]
     assert max_diff(rn, rd) < TOL
-    # the same Gaussians culled (behind the camera, off-screen, too faint)
+    # the same Gaussians culled (behind the camera, off-screen, too faint), at the same pixels
     assert torch.equal(meta["radii"] > 0, meta_t["radii"] > 0)
+    vis = meta_t["radii"][..., 0] > 0
+    assert max_diff(meta["means2d"][vis], meta_t["means2d"][vis]) < 1e-5
     assert not (meta["radii"][0, : len(args[0]) // 6] > 0).any()  # behind camera 0
 
 
