@@ -279,6 +279,7 @@ class Rearranger:
         self._phase = "pick"
         seen = False
         node_pts = _points(match.get("current_points")) if self.config.pick_on_points else None
+        refused = 0
         for pixels in self.views(src, points=node_pts):
             out.views_tried += 1
             seen |= bool(pixels)
@@ -290,6 +291,11 @@ class Rearranger:
                     break
                 out.message = res.message
             if out.picked:
+                break
+            # the world refused every pixel of the object from this many views: it is not
+            # something to pick up (a drawer front, a shelf); a probe may still handle it
+            refused += bool(pixels)
+            if refused >= self.config.max_refused_pick_views:
                 break
         if not out.picked:
             out.status = "pick_failed" if seen else "not_seen"
@@ -547,7 +553,7 @@ class Rearranger:
                 tried[c] = self._setting_score(goal_pts, cur_pts, depth0)
             best = max(tried, key=lambda c: tried[c][0])
             if tried[best][0] >= (ag0 - ac0) + cfg.probe_margin and (
-                tried[best][1] >= cfg.probe_min_goal
+                tried[best][1] >= cfg.probe_min_goal or tried[best][0] >= cfg.probe_min_score
             ):
                 final, status = best, "opened"
             else:

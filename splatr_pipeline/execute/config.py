@@ -16,6 +16,8 @@ class ExecuteConfig:
     view_min_dist_m: float = 0.35
     #: how many viewpoints to try per target before giving up
     max_views: int = 4
+    #: stop picking after this many views where every pixel tried was refused
+    max_refused_pick_views: int = 2
     #: a retry view stands at least this far from every spot already tried
     retry_sep_m: float = 0.5
     #: pixels tried per view (nearby pixels on the object's surface) before moving on
@@ -66,9 +68,11 @@ class ExecuteConfig:
     probe_done_goal: float = 0.7
     probe_done_current: float = 0.3
     #: keep the best setting only if its score (goal agreement - current agreement) beats the
-    #: untouched state's by this and it agrees with the goal surface at least ``probe_min_goal``;
-    #: otherwise put the object back to the setting that looks most like the untouched state
+    #: untouched state's by this and it agrees with the goal surface at least ``probe_min_goal``
+    #: or scores at least ``probe_min_score``; otherwise put the object back to the setting that
+    #: looks most like the untouched state
     probe_margin: float = 0.25
     probe_min_goal: float = 0.5
+    probe_min_score: float = 0.0
     #: pixels tried per view to find something that opens
     probe_pixels: int = 3

@@ -109,3 +109,26 @@ def test_probe_at_an_unchanged_drawer_leaves_it_in_tolerance(world, episode):
     assert not row["end_misplaced"], r.outcomes
     assert r.newly_misplaced == 0
     assert r.outcomes[0]["status"] in ("already_goal", "restored", "opened"), r.outcomes
+
+
+def test_a_move_at_something_not_pickable_gives_up_early(world, episode):
+    from splatr_pipeline.execute.config import ExecuteConfig
+    from splatr_pipeline.execute.run import execute_episode
+
+    ds, eid, _, still = episode
+    g = {o.name: o for o in ds.episode(eid).read_ground_truth("goal")}[still]
+    centre = np.asarray(g.box_corners).mean(0).tolist()
+    move = {
+        "match_id": 0,
+        "kind": "move",
+        "similarity": 0.9,
+        "current_centroid": centre,
+        "goal_centroid": [centre[0], centre[1], centre[2] + 0.3],
+    }
+    cfg = ExecuteConfig(max_refused_pick_views=1)
+    r = execute_episode(ds, eid, world, matches=[move], config=cfg)
+    out = r.outcomes[0]
+    assert out["status"] == "pick_failed" and not out["picked"], out
+    # refused at its pixels, it stopped before trying every view
+    assert out["pixels_tried"] >= 1 and out["views_tried"] < cfg.max_views
+    assert r.newly_misplaced == 0
