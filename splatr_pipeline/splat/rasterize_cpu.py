@@ -18,8 +18,6 @@ import importlib.util
 import logging
 import os
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
 from functools import cache
 from typing import TYPE_CHECKING, Any
 
@@ -39,26 +37,6 @@ BACKEND_NAME = "numba"
 def has_numba() -> bool:
     """True when numba is installed (its kernels compile on first use)."""
     return importlib.util.find_spec("numba") is not None
-
-
-@contextmanager
-def numba_threads(n: int) -> Iterator[None]:
-    """Temporarily run the numba kernels on ``n`` threads (n ≤ 0: leave numba's setting).
-
-    On a CPU shared with other busy processes one thread is faster than several (the
-    threads wait on each other at every parallel loop); see ``RenderConfig.cpu_threads``.
-    """
-    if n <= 0 or not has_numba():
-        yield
-        return
-    import numba
-
-    prev = numba.get_num_threads()
-    numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
-    try:
-        yield
-    finally:
-        numba.set_num_threads(prev)
 
 
 _LAUNCH_LOCK = threading.Lock()  # the workqueue layer must not be entered by two threads

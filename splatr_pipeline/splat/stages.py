@@ -200,7 +200,7 @@ class RenderConfig:
     batch: int = 4
     near_plane: float = 0.05
     min_alpha: float = 1e-3  # depth is 0 where the rendered alpha is below this
-    cpu_threads: int = 1  # torch / numba CPU threads while rendering on CPU (0 = their default)
+    cpu_threads: int = 1  # torch CPU threads while rendering on CPU (0 = torch's default)
 
 
 def render_goal_arrays(
@@ -244,7 +244,6 @@ def run_render(ctx: Any) -> None:
     from splatr_data.recording import RecordingReader
     from splatr_pipeline.splat.goal_views import load_splat, write_goal_views
     from splatr_pipeline.splat.rasterize import resolve_render_backend
-    from splatr_pipeline.splat.rasterize_cpu import numba_threads
     from splatr_pipeline.splat.train import cpu_threads
 
     cfg: RenderConfig = ctx.config
@@ -254,8 +253,7 @@ def run_render(ctx: Any) -> None:
     K = rec.intrinsics
     t0 = time.perf_counter()
     bar = ctx.progress(len(rec), "render")
-    n_numba = cfg.cpu_threads if backend == "numba" else 0
-    with cpu_threads(cfg.cpu_threads, ctx.device), numba_threads(n_numba):
+    with cpu_threads(cfg.cpu_threads, ctx.device):
         rgb, dep, alp = render_goal_arrays(
             g, rec.poses(), K.K, K.width, K.height, ctx.device, backend, cfg.batch,
             cfg.near_plane, cfg.min_alpha, progress=bar,
