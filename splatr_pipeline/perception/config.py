@@ -222,7 +222,9 @@ class MatchConfig(_ProfileOptions):
     open_max_displacement_m: float = 0.6
     open_max_gap_m: float = 0.15
     overlap_radius_m: float = 0.03
-    geo_colour_weight: float = 0.6
+    #: colour vs 3D shape; the goal side's shape comes from rendered depth, noisy where the
+    #: splat is untrained (0.9 chosen on tiny dev episodes: right moves 13 → 14 of 18)
+    geo_colour_weight: float = 0.9
     geo_min_similarity: float = 0.45
     #: also list every kept node that no "open" pair explains as a "probe": a candidate
     #: openness change (a drawer opened or closed is a change on one side only), which the
@@ -233,8 +235,11 @@ class MatchConfig(_ProfileOptions):
     #: probe only nodes whose box looks different in the walkthrough and the exploration
     #: (``change_score`` of the nodes stage at least this; unknown scores are probed)
     probe_min_change: float = 0.3
-    #: match only nodes whose box evidence differs at least this much (0: off; unknown kept)
-    min_change: float = 0.0
+    #: match only nodes whose box evidence differs at least this much (0: off; unknown kept):
+    #: most false goal nodes of an untrained splat have a box that looks the same in the
+    #: walkthrough and the exploration (score 0); 0.05 was chosen on tiny and livingroom dev
+    #: episodes (right moves 9 → 13 of 18 tiny, false moves 11 → 4)
+    min_change: float = 0.05
     #: geometric: describe colours from the sensor images where the nodes' points are seen
     #: (walkthrough for goal nodes, exploration for current nodes) instead of the detect
     #: stage's histograms (goal side from renders); ``geo_hist_bins`` as in DetectConfig
