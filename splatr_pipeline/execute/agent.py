@@ -543,8 +543,8 @@ class Rearranger:
                 _, ag, ac, _ = tried[last]
                 if ag >= cfg.probe_done_goal and ac <= cfg.probe_done_current:
                     break
-                # act where the part is now: the surface inside the box the evidence spans
-                # (the part moves along it between the two states), nearest its middle
+                # act where the part is now: the surface in the evidence's height band (the
+                # part slides sideways between the two states), nearest its middle
                 res, pixel = self._open_in_box(ev, c, fallback=pixel)
                 if not res.success:
                     out.message = res.message
