@@ -6,8 +6,9 @@ walkthrough recording is fused into a point cloud (SplatR voxels) and initialise
 (one Gaussian per ``--init-voxel`` voxel, as the splat stage does before training), rendered at
 its unshuffle poses when the recording has them (else the walkthrough's); ``--splat PLY:REC``
 adds a trained splat rendered at the poses of recording REC. Also reports the parity of the two
-backends (max |difference| of RGB, alpha and depth where alpha > 1e-3, and the fraction of pixels
-differing by more than 1e-4). CPU times (this process) beside wall times: on a CPU shared with
+backends on the frames both rendered (max |difference| of RGB, alpha and depth where alpha >
+1e-3, and the fraction of pixels differing by more than 1e-4); the speed-up is taken on those
+frames too. CPU times (this process) beside wall times: on a CPU shared with
 other jobs the one-thread CPU time is what a free core would take. Prints one JSON object (and
 writes it to ``--out``).
 
@@ -98,8 +99,11 @@ def compare(gauss, vms, K, width, height, args) -> dict:
                                       args.reps)  # fmt: skip
     out = {"n_gaussians": len(gauss[0]), "torch_ms_median": t_ms, "torch_frames": n_t,
            "numba_ms_median": n_ms, "numba_frames": min(args.frames, len(vms)),
-           "speedup": t_ms / n_ms, "torch_cpu_ms_median": t_cpu,
-           "numba_cpu_ms_median": n_cpu}  # fmt: skip
+           "torch_cpu_ms_median": t_cpu, "numba_cpu_ms_median": n_cpu}  # fmt: skip
+    # speed-up on the frames both rendered (frames differ in cost)
+    s_ms, s_cpu, _ = time_backend(gauss, vms, K, width, height, "numba", n_t, args.reps)
+    out.update({"numba_ms_median_torch_frames": s_ms, "speedup": t_ms / s_ms,
+                "speedup_cpu": t_cpu / s_cpu})  # fmt: skip
     if args.numba_one_thread:
         import numba
 
@@ -107,7 +111,6 @@ def compare(gauss, vms, K, width, height, args) -> dict:
         numba.set_num_threads(1)
         w1, c1, _ = time_backend(gauss, vms, K, width, height, "numba", args.frames, args.reps)
         out["numba_1thread_ms_median"], out["numba_1thread_cpu_ms_median"] = w1, c1
-        out["speedup_1thread_cpu"] = t_cpu / c1
         numba.set_num_threads(prev)
     out["parity_vs_torch"] = parity(n_out[:n_t], t_out)
     out["mean_alpha"] = float(torch.stack([o[1] for o in n_out]).mean())
@@ -178,7 +181,7 @@ def main() -> None:
         "torch": torch.__version__,
         "torch_threads": torch.get_num_threads(),
         "numba": numba.__version__,
-        "numba_threads": numba.get_num_threads(),
+        "numba_threads": None,  # read after the first render (reading it launches the threads)
         "numba_threading_layer": None,
         "width": args.width,
         "random": [],
@@ -189,6 +192,7 @@ def main() -> None:
     time_backend(gauss, vm, K, 32, 32, "numba", 1)
     info["numba_first_call_seconds"] = time.perf_counter() - t0  # compile or load the disk cache
     info["numba_threading_layer"] = numba.threading_layer()
+    info["numba_threads"] = numba.get_num_threads()
     for n in args.sizes:
         gauss, vm, K = random_scene(n, args.width)
         r = {"scene": f"random {n}", **compare(gauss, vm, K, args.width, args.width, args)}
