@@ -4,8 +4,8 @@ Same inputs, outputs and rules as the torch backend (:func:`~splatr_pipeline.spl
 rasterize_torch`): EWA projection with the 0.3 px low-pass, opacity-aware 3σ boxes, 16 px tiles,
 front-to-back compositing with alpha clamped to 0.999, alphas under 1/255 skipped, a pixel done
 once its transmittance would fall to 1e-4; "ED" depth is sum(w·z) / sum(w). No gradients: it is
-for inference renders (the render stage, goal views, benches) on CPU, 20-100× faster than the
-torch path there. Needs ``numba`` (the ``gpu`` extra); :func:`has_numba` probes it.
+for inference renders (the render stage's goal views, benches) on CPU, 14-90× faster than the
+torch path there (``docs/splat/README.md``). Needs ``numba`` (the ``gpu`` extra); :func:`has_numba` probes it.
 
 Per camera: projection (parallel over Gaussians), binning into tiles in depth order (serial),
 compositing (parallel over tiles, busiest first). The kernels live in ``_cpu_kernels`` and are
