@@ -59,6 +59,12 @@ EOF
       --unshuffle $ROOMS/livingroom__dev__0/unshuffle --preset full --device cuda \
       --png "$OUT/goal_vs_walkthrough_gpu.png" --out "$OUT/bench_splat_full.json" 2>&1 | tail -8
     ;;
+  splat2)
+    section splat2
+    python3 bench/bench_splat.py --walkthrough $ROOMS/study__dev__0/walkthrough \
+      $ROOMS/livingroom__dev__0/walkthrough --preset full --device cuda \
+      --png "$OUT/goal_vs_walkthrough_gpu.png" --out "$OUT/bench_splat_full.json" 2>&1 | tail -8
+    ;;
   scaling)
     section scaling
     python3 bench/bench_splat.py --walkthrough $ROOMS/livingroom__dev__0/walkthrough \

@@ -17,6 +17,8 @@ HEAVY = (
     "segment_anything",
     "gsplat",
     "open3d",
+    "numba",
+    "llvmlite",
 )
 
 
