@@ -552,12 +552,18 @@ class Rearranger:
                 last = c
                 tried[c] = self._setting_score(goal_pts, cur_pts, depth0)
             best = max(tried, key=lambda c: tried[c][0])
-            if tried[best][0] >= (ag0 - ac0) + cfg.probe_margin and (
-                tried[best][1] >= cfg.probe_min_goal or tried[best][0] >= cfg.probe_min_score
+            gain = tried[best][0] - (ag0 - ac0)
+            if gain >= cfg.probe_margin and (
+                tried[best][1] >= cfg.probe_min_goal
+                or (tried[best][0] >= cfg.probe_min_score and gain >= cfg.probe_strong_margin)
             ):
                 final, status = best, "opened"
             else:
-                final, status = min(tried, key=lambda c: tried[c][3]), "restored"
+                # back to the setting that looks most like the untouched view: fewest changed
+                # pixels, and a score like the untouched one (the grid is coarser than the
+                # challenge's tolerance, a neighbour of the untouched setting is not good enough)
+                final = min(tried, key=lambda c: tried[c][3] + abs(tried[c][0] - (ag0 - ac0)))
+                status = "restored"
             out.message = (
                 f"untouched {ag0 - ac0:+.2f}; "
                 + ", ".join(f"{c:.2f}:{v[0]:+.2f}" for c, v in tried.items())

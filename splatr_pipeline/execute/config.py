@@ -68,11 +68,13 @@ class ExecuteConfig:
     probe_done_goal: float = 0.7
     probe_done_current: float = 0.3
     #: keep the best setting only if its score (goal agreement - current agreement) beats the
-    #: untouched state's by this and it agrees with the goal surface at least ``probe_min_goal``
-    #: or scores at least ``probe_min_score``; otherwise put the object back to the setting that
-    #: looks most like the untouched state
+    #: untouched state's by ``probe_margin`` and it agrees with the goal surface at least
+    #: ``probe_min_goal``, or it beats it by ``probe_strong_margin`` and scores at least
+    #: ``probe_min_score``; otherwise put the object back to the setting that looks most like
+    #: the untouched state
     probe_margin: float = 0.25
     probe_min_goal: float = 0.5
     probe_min_score: float = 0.0
+    probe_strong_margin: float = 0.75
     #: pixels tried per view to find something that opens
     probe_pixels: int = 3
