@@ -18,7 +18,8 @@ configured by a frozen dataclass in :mod:`.config`, outputs cached as declared P
 ``refine``    mask of each node on its best view: SAM box prompt (±2 px) or GrabCut; duplicate
               pruning; the most central mask pixel for the agent.
 ``match``     current ↔ goal nodes, Hungarian or greedy above a similarity; kind "move" or
-              "open" (the pair sits in place).
+              "open" (the pair sits in place); then one "probe" row per changed node no open
+              pair explains (a candidate openness change, tried by the executor after moves).
 
 ``matches.parquet`` (table ``perception_matches``), one row per match, best first:
 
@@ -26,7 +27,8 @@ configured by a frozen dataclass in :mod:`.config`, outputs cached as declared P
 column            type                     meaning
 ================  =======================  =============================================
 match_id          int32                    rank, 0 = most similar
-kind              string                   "move" (pick up + put) or "open" (openness)
+kind              string                   "move" (pick up + put), "open" (openness) or
+                                           "probe" (one node; the absent side's id is -1)
 similarity        float32                  match similarity
 displacement_m    float32                  distance of the two node centroids (m)
 overlap           float32                  point-cloud overlap (share within 3 cm)
@@ -43,12 +45,20 @@ goal_frame        int32                    unshuffle frame whose *goal view* sho
                                            goal node best (stand at that frame's pose)
 goal_pixel        list<float32, 2>         (u, v) in [0, 1] in that goal view
 goal_bbox         list<int32, 4>           box in that goal view
+pair_match_id     int32                    probe: the move pairing its node (-1: none)
+priority          float32                  probe: views the node was seen in (first: most)
+current_points    list<list<float32, 3>>   open/probe: surface only now; move: node points
+goal_points       list<list<float32, 3>>   open/probe: surface only in the goal (sensor
+                                           depth of walkthrough / exploration in the box)
 ================  =======================  =============================================
 
 ``nodes.parquet`` (``perception_nodes_d<D>``; in the ``nodes`` and ``refine`` folders): node_id,
 side, descriptor (D floats), merge_count, n_views, region_ids, frames, best_frame, best_bbox_px,
 best_mask_png / refined_mask_png (1-bit PNG of the full frame), pixel, centroid, shape (3 PCA
-extents + z extent, m), points (world, ≤ 4096, voxel 1 cm), kept, drop_reason, duplicate_of.
+extents + z extent, m), points (world, ≤ 4096, voxel 1 cm), other_points (the other side's
+depth under the best mask), goal_evidence / current_evidence (walkthrough / exploration depth
+inside the node's box), change_score (how much those differ; null: too few points), kept,
+drop_reason, duplicate_of.
 ``regions.parquet`` (``perception_regions_d<D>``): region_id, frame, side, bbox_px, area_px,
 score, median_residual_m, mask_png, label, label_score, kept, drop_reason, descriptor.
 Each folder also holds ``perception.json`` (profile, full config, models with id / revision /
