@@ -6,7 +6,7 @@
 #   bash bench/gpu_session.sh setup scaling process:out/gpu_demo     # a second call
 #
 # Carry `.whl` (wheels the machine lacks: gsplat, zarr, numcodecs, donfig, google-crc32c, mcap,
-# mcap-protobuf-support, foxglove-schemas-protobuf, open_clip_torch, ftfy, wcwidth,
+# mcap-protobuf-support, foxglove-schemas-protobuf, zstandard, open_clip_torch, ftfy, wcwidth,
 # segment_anything) and the recordings the sections read (`.cache/splat_bench` for splat/scaling,
 # a recorded dataset for process:DATASET).
 set -u
@@ -36,7 +36,7 @@ for m in ("gsplat", "zarr", "mcap", "open_clip", "segment_anything", "cv2", "pya
 EOF
     t0=$(date +%s.%N)
     python3 -c "from gsplat.cuda._backend import _C; print('gsplat _C', _C is not None)" 2>&1 | tail -3
-    echo "gsplat_build_s $(echo "$(date +%s.%N) - $t0" | bc)" | tee -a "$OUT/versions.txt"
+    python3 -c "import sys; print('gsplat_build_s', round(float(sys.argv[2]) - float(sys.argv[1]), 1))" "$t0" "$(date +%s.%N)" | tee -a "$OUT/versions.txt"
     ;;
   tests)
     section tests
