@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
 
 SPLITS = ("dev", "test")
 MAX_INDEX = 100_000
-GENERATOR_VERSION = 2
+GENERATOR_VERSION = 3
 _ID = re.compile(r"^([a-z0-9]+)__([a-z]+)__(\d+)$")
 _RANGE = re.compile(r"^([a-z0-9]+)__([a-z]+)__(\d+)-(\d+)$")
 
@@ -188,11 +188,27 @@ def _place_and_settle(
 def agent_start(
     room: BuiltRoom, free: Any, rng: np.random.Generator, grid_m: float, rotate_deg: float
 ) -> tuple[float, float, float, float]:
+    """A free grid cell to start from, in the largest 4-connected region of free cells (a start
+    in a pocket between furniture would leave the room unexplorable), facing the room centre;
+    pitch -30 degrees. Deterministic in ``rng``."""
+    from scipy import ndimage
+
     W, D = room.layout.size
     xs = np.arange(grid_m, W - 0.2 + 1e-9, grid_m)
     ys = np.arange(grid_m, D - 0.2 + 1e-9, grid_m)
-    cells = [(float(x), float(y)) for x in xs for y in ys if free(x, y)]
-    x, y = cells[int(rng.integers(len(cells)))]
+    grid = np.array([[bool(free(float(x), float(y))) for y in ys] for x in xs])
+    labels, n = ndimage.label(grid)
+    if n == 0:
+        raise RuntimeError(f"room {room.layout.name}: no free cell to start from")
+    main = 1 + int(np.argmax(ndimage.sum(grid, labels, index=range(1, n + 1))))
+    cells = [(float(xs[i]), float(ys[j])) for i, j in zip(*np.nonzero(grid))]
+    ids = [labels[i, j] for i, j in zip(*np.nonzero(grid))]
+    k = int(rng.integers(len(cells)))
+    x, y = cells[k]
+    if ids[k] != main:
+        # only starts that fell into a pocket move (generator version 3); others are unchanged
+        inside = [c for c, k in zip(cells, ids) if k == main]
+        x, y = inside[int(rng.integers(len(inside)))]
     # face the room centre (to the nearest multiple of rotate_deg)
     toward = np.degrees(np.arctan2(D / 2 - y, W / 2 - x)) % 360.0
     yaw = float(round(toward / rotate_deg) * rotate_deg) % 360.0

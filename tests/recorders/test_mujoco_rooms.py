@@ -64,3 +64,23 @@ def test_room_contents_and_one_episode(world, room):
         assert 0 < p[0] < built.layout.size[0] and 0 < p[1] < built.layout.size[1]
         assert p[2] > -0.2
     assert np.isfinite(obs.T_world_cam).all()
+
+
+def test_start_pose_lies_in_the_main_free_region(world):
+    """kitchen__dev__3 drew a start in a pocket between furniture (generator v2): the explorer
+    saw 7 m² of the room's 15 and stopped after 8 steps. The start now lies in the largest
+    4-connected region of free cells, which the agent can leave by 0.25 m moves."""
+    from scipy import ndimage
+
+    spec = episode_spec("kitchen__dev__3")
+    x0, y0, _, _ = world.episode(spec).agent_start
+    g = world.settings.grid_m
+    W, D = world.room.layout.size
+    xs = np.arange(g, W - 0.2 + 1e-9, g)
+    ys = np.arange(g, D - 0.2 + 1e-9, g)
+    grid = np.array([[world.is_free(float(x), float(y)) for y in ys] for x in xs])
+    labels, n = ndimage.label(grid)
+    sizes = ndimage.sum(grid, labels, index=range(1, n + 1))
+    i, j = int(np.argmin(np.abs(xs - x0))), int(np.argmin(np.abs(ys - y0)))
+    assert n >= 2  # the room does have pockets
+    assert labels[i, j] == 1 + int(np.argmax(sizes))
