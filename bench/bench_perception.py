@@ -118,7 +118,16 @@ def score_episode(ep, dirs: dict[str, Path]) -> dict:
         res[f"precision_{side}"] = tp / len(side_nodes) if side_nodes else None
         res[f"nodes_{side}"] = len(side_nodes)
     res["false_positive_nodes"] = sum(h is None for h in hit.values())
-    matches = read_table(dirs["match"] / "matches.parquet", MATCHES).to_pylist()
+    rows = read_table(dirs["match"] / "matches.parquet", MATCHES).to_pylist()
+    # probe rows are single nodes the executor tests for an openness change, not pairs
+    probes = [m for m in rows if m["kind"] == "probe"]
+    matches = [m for m in rows if m["kind"] != "probe"]
+    res["probes"] = len(probes)
+    res["probes_on_changed_objects"] = sum(
+        hit.get(m["current_node_id"] if m["current_node_id"] is not None else m["goal_node_id"])
+        is not None
+        for m in probes
+    )
     correct = {
         hit[m["current_node_id"]]
         for m in matches
@@ -399,6 +408,8 @@ def main() -> None:
             "false_positive_nodes",
             "kind_accuracy",
             "wrong_move_matches",
+            "probes",
+            "probes_on_changed_objects",
         ):
             summary[f"{k}_mean"] = mean(k)
         tot = sum(r["changed"] for r in per_episode)

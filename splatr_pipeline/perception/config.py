@@ -175,7 +175,9 @@ class NodesConfig(_ProfileOptions):
     # the walkthrough's depth must confirm goal nodes and see through current nodes (no GT)
     geo_walkthrough_check: bool = True
     geo_walkthrough_tol_m: float = 0.03
-    geo_walkthrough_min_score: float = 0.7
+    #: 0.2 since session 2: every measured table (tiny and large rooms, dev episodes) and the
+    #: demo's trained splat did best there (session 1's 0.7 suited its older node stage)
+    geo_walkthrough_min_score: float = 0.2
     geo_centroid_gate: float = 0.5  # merge only if centroids are closer than gate·mean size + 5 cm
     #: points kept of the other side's surface under a node's best-view mask (``other_points``:
     #: what the place looked like in the other state; the openness probes compare against it)
