@@ -24,7 +24,7 @@ import numpy as np
 from recorders.agent.navigation import Navigator
 from splatr_data.types import Action, ActionKind, Observation, StepResult
 from splatr_pipeline.execute.config import ExecuteConfig
-from splatr_pipeline.execute.geometry import candidate_pixels, in_view, project
+from splatr_pipeline.execute.geometry import candidate_pixels, in_view, project, spread_pixels
 
 log = logging.getLogger(__name__)
 
@@ -176,14 +176,10 @@ class Rearranger:
         ys, xs = ys[on], xs[on]
         h, w = obs.depth_m.shape
         order = np.argsort((ys - np.median(ys)) ** 2 + (xs - np.median(xs)) ** 2, kind="stable")
-        picked: list[tuple[float, float]] = []
-        for i in order:
-            u, v = (xs[i] + 0.5) / w, (ys[i] + 0.5) / h
-            if all(abs(u - a) + abs(v - b) >= 0.03 for a, b in picked):
-                picked.append((float(u), float(v)))
-                if len(picked) >= self.config.max_pixels_per_view:
-                    break
-        return picked
+        return spread_pixels(
+            (((xs[i] + 0.5) / w, (ys[i] + 0.5) / h) for i in order),
+            limit=self.config.max_pixels_per_view,
+        )
 
     def views(
         self,
@@ -430,11 +426,8 @@ class Rearranger:
             ok &= (d[v, u] > 0) & (np.abs(d[v, u] - z) < tol)
             if ok.any():
                 c = uv[ok].mean(0)
-                for p in uv[ok][np.argsort(np.linalg.norm(uv[ok] - c, axis=1))]:
-                    if all(abs(p[0] - a) + abs(p[1] - b) >= 0.03 for a, b in out):
-                        out.append((float(p[0]), float(p[1])))
-                    if len(out) >= self.config.probe_pixels:
-                        break
+                by_centre = uv[ok][np.argsort(np.linalg.norm(uv[ok] - c, axis=1))]
+                out = spread_pixels(map(tuple, by_centre), limit=self.config.probe_pixels)
         return out + [p for p in near if p not in out]
 
     def _open_in_box(

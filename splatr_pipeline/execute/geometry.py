@@ -9,6 +9,7 @@ like the action space's ``x, y``.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -114,13 +115,22 @@ def candidate_pixels(
     h, w = depth_m.shape
     ys, xs = np.nonzero(ok)
     order = np.argsort(d[ys, xs], kind="stable")
+    return spread_pixels(
+        (((xs[i] + 0.5) / w, (ys[i] + 0.5) / h) for i in order), limit=limit, min_sep=min_sep
+    )
+
+
+def spread_pixels(
+    uvs: Iterable[tuple[float, float]], *, limit: int, min_sep: float = 0.03
+) -> list[tuple[float, float]]:
+    """The first ``limit`` of ``uvs`` (normalised pixels, best first) that each lie at least
+    ``min_sep`` (L1, normalised) from every pixel kept before them."""
     picked: list[tuple[float, float]] = []
-    for i in order:
-        u, v = (xs[i] + 0.5) / w, (ys[i] + 0.5) / h
+    for u, v in uvs:
+        if len(picked) >= limit:
+            break
         if all(abs(u - pu) + abs(v - pv) >= min_sep for pu, pv in picked):
             picked.append((float(u), float(v)))
-            if len(picked) >= limit:
-                break
     return picked
 
 
