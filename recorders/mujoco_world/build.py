@@ -203,9 +203,9 @@ def _counter(spec: Any, c: Counter) -> None:
 def _attach_item(spec: Any, item: Item) -> None:
     child, top = load_asset(item.asset)
     lo, hi = _local_aabb(child)
-    q = yaw_quat_wxyz(math.radians(item.yaw_deg))
-    c = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
     yaw = math.radians(item.yaw_deg)
+    q = yaw_quat_wxyz(yaw)
+    c = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
     R = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
     pos = np.array([item.xy[0], item.xy[1], item.z]) - R @ c
     frame = spec.worldbody.add_frame()

@@ -201,14 +201,13 @@ def agent_start(
     if n == 0:
         raise RuntimeError(f"room {room.layout.name}: no free cell to start from")
     main = 1 + int(np.argmax(ndimage.sum(grid, labels, index=range(1, n + 1))))
-    cells = [(float(xs[i]), float(ys[j])) for i, j in zip(*np.nonzero(grid))]
-    ids = [labels[i, j] for i, j in zip(*np.nonzero(grid))]
-    k = int(rng.integers(len(cells)))
-    x, y = cells[k]
-    if ids[k] != main:
+    ii, jj = np.nonzero(grid)  # the free cells, x-major as before version 3
+    k = int(rng.integers(len(ii)))
+    if labels[ii[k], jj[k]] != main:
         # only starts that fell into a pocket move (generator version 3); others are unchanged
-        inside = [c for c, k in zip(cells, ids) if k == main]
-        x, y = inside[int(rng.integers(len(inside)))]
+        inside = np.flatnonzero(labels[ii, jj] == main)
+        k = int(inside[int(rng.integers(len(inside)))])
+    x, y = float(xs[ii[k]]), float(ys[jj[k]])
     # face the room centre (to the nearest multiple of rotate_deg)
     toward = np.degrees(np.arctan2(D / 2 - y, W / 2 - x)) % 360.0
     yaw = float(round(toward / rotate_deg) * rotate_deg) % 360.0
