@@ -659,10 +659,14 @@ def run_nodes(ctx: Any) -> None:
         for k, v in zip(viewed, sup):
             support[k] = v
     wt_score = [1.0] * len(built)
-    if geo and cfg.geo_walkthrough_check and cand and ctx.episode.has_recording("walkthrough"):
-        wt = walkthrough_consistency(
-            cand, ctx.episode.open_recording("walkthrough"), tol_m=cfg.geo_walkthrough_tol_m
-        )
+    # the walkthrough recording, opened once for the consistency check and the box evidence
+    walk = (
+        ctx.episode.open_recording("walkthrough")
+        if ctx.episode.has_recording("walkthrough")
+        else None
+    )
+    if geo and cfg.geo_walkthrough_check and cand and walk is not None:
+        wt = walkthrough_consistency(cand, walk, tol_m=cfg.geo_walkthrough_tol_m)
         for k, v in zip(viewed, wt):
             wt_score[k] = v
     keep = [
@@ -680,14 +684,8 @@ def run_nodes(ctx: Any) -> None:
     ev_goal, ev_cur = [empty] * len(built), [empty] * len(built)
     ev_score: list[float | None] = [None] * len(built)
     live = [k for k in range(len(built)) if keep[k]]
-    if cfg.evidence and live and ctx.episode.has_recording("walkthrough"):
-        g, c, sc = box_evidence(
-            [built[k] for k in live],
-            [others[k] for k in live],
-            rec,
-            ctx.episode.open_recording("walkthrough"),
-            cfg,
-        )
+    if cfg.evidence and live and walk is not None:
+        g, c, sc = box_evidence([built[k] for k in live], [others[k] for k in live], rec, walk, cfg)
         for i, k in enumerate(live):
             ev_goal[k], ev_cur[k], ev_score[k] = g[i], c[i], sc[i]
     rows = []
