@@ -97,8 +97,8 @@ STAGES: list[StageSpec] = [
     ),
     StageSpec(
         "detect",
-        "1",
-        ("recording:unshuffle", "render", "features"),
+        "2",
+        ("recording:unshuffle", "render", "features", "pointcloud", "splat"),
         "splatr_pipeline.perception.config:DetectConfig",
         "splatr_pipeline.perception.stages:run_detect",
         "changed regions per frame with a side (current/goal) and a descriptor",

@@ -146,6 +146,30 @@ class DetectConfig(_ProfileOptions):
     geo_min_bbox_side_px: int = 2  # a drawer pulled out 12 cm at 4 m is a 4 px high sliver
     geo_max_area_frac: float = 0.35  # larger regions are render failures, not objects
     geo_hist_bins: tuple[int, int, int] = (8, 4, 4)  # HSV colour histogram bins
+    #: 3D change test against the goal's own geometry, independent of the rendered depth:
+    #: "pointcloud" (the walkthrough's fused voxel cloud, the splat's input), "splat" (the
+    #: Gaussian means, each standing for its largest scale) or "off". Observed points farther
+    #: than tol + tol_rel·depth from every goal point (and not behind the goal surface) are
+    #: "current"; goal points more than carve + carve_rel·depth in front of the observed
+    #: surface (now seen through) are "goal". Per side, ``geo_cloud_current`` /
+    #: ``geo_cloud_goal`` say how it joins the render-residual masks: "off", "or", "only".
+    geo_cloud: str = "off"
+    geo_cloud_current: str = "or"
+    geo_cloud_goal: str = "or"
+    #: a 0.018 m voxel cloud lies within 1.3 cm of 99.9 % of the observed pixels of an
+    #: unchanged room (kitchen__dev__2), so 2 cm is already far
+    geo_cloud_tol_m: float = 0.02
+    geo_cloud_tol_rel: float = 0.0
+    geo_cloud_carve_m: float = 0.02
+    geo_cloud_carve_rel: float = 0.0
+    geo_cloud_behind_tol_m: float = 0.03
+    geo_cloud_align_px: int = 1  # observed-depth neighbourhood of the carve test (px)
+    geo_cloud_close_px: int = 2
+    geo_cloud_max_depth_m: float = 6.0
+    geo_cloud_min_opacity: float = 0.5  # splat source: Gaussians below this are left out
+    #: goal regions take their colour descriptor from the carved cloud points' colours (the
+    #: walkthrough's pixels of what is gone) where they cover a quarter of it, not the render
+    geo_cloud_goal_colour: bool = False
 
 
 @dataclass(frozen=True)

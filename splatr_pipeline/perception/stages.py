@@ -178,6 +178,28 @@ def _masked_crop(rgb: np.ndarray, mask: np.ndarray, bbox: tuple[int, int, int, i
     return Image.fromarray(crop)
 
 
+def goal_cloud(ctx: Any, cfg: Any) -> change.GoalCloud | None:
+    """The goal geometry for the 3D change test (``DetectConfig.geo_cloud``): the walkthrough's
+    fused cloud (``pointcloud`` stage) or the splat's Gaussian means; None when off."""
+    from splatr_data.errors import ConfigError
+
+    if cfg.geo_cloud == "off":
+        return None
+    if cfg.geo_cloud == "pointcloud":
+        from splatr_pipeline.splat.stages import read_pointcloud
+
+        pts, cols = read_pointcloud(ctx.input_dir("pointcloud"))
+        return change.GoalCloud.build(pts, colors=cols)
+    if cfg.geo_cloud == "splat":
+        from splatr_pipeline.splat.goal_views import load_splat
+
+        g = load_splat(ctx.input_dir("splat"))
+        keep = g.opacities >= cfg.geo_cloud_min_opacity
+        reach = np.exp(g.log_scales[keep]).max(axis=1)
+        return change.GoalCloud.build(g.means[keep], reach)
+    raise ConfigError(f"detect.geo_cloud must be off, pointcloud or splat, not {cfg.geo_cloud!r}")
+
+
 def run_detect(ctx: Any) -> None:
     cfg = ctx.config
     t0 = time.perf_counter()
@@ -188,6 +210,7 @@ def run_detect(ctx: Any) -> None:
     rec = ctx.episode.open_recording("unshuffle")
     goal = open_goal_views(ctx.input_dir("render"))
     regions: list[change.Region] = []
+    carve_rgb: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # frame -> (colours, carved)
     if profile == "foundation":
         with np.load(feat_dir / "similarity.npz") as z:
             sim, frames = z["similarity"], z["frames"]
@@ -205,8 +228,35 @@ def run_detect(ctx: Any) -> None:
     else:
         with np.load(feat_dir / "maps.npz") as z:
             res, de, valid, frames = z["residual_m"], z["delta_e"], z["valid"], z["frames"]
+        cloud = goal_cloud(ctx, cfg)
+        poses = rec.poses()
+        use = {"current": cfg.geo_cloud_current, "goal": cfg.geo_cloud_goal}
         for k, f in enumerate(frames):
             i = int(f)
+            cmasks = None
+            if cloud is not None:
+                obs_d = rec.depth_m(i)
+                cmaps = change.cloud_change_maps(
+                    obs_d,
+                    rec.intrinsics,
+                    poses[i],
+                    cloud,
+                    max_depth_m=cfg.geo_cloud_max_depth_m,
+                    align_px=cfg.geo_cloud_align_px,
+                )
+                if cfg.geo_cloud_goal_colour:
+                    carve_rgb[i] = (cmaps.carve_rgb, cmaps.carved)
+                cmasks = change.cloud_changed_masks(
+                    obs_d,
+                    cmaps,
+                    tol_m=cfg.geo_cloud_tol_m,
+                    tol_rel=cfg.geo_cloud_tol_rel,
+                    carve_abs_m=cfg.geo_cloud_carve_m,
+                    carve_rel=cfg.geo_cloud_carve_rel,
+                    close_px=cfg.geo_cloud_close_px,
+                    open_px=cfg.geo_open_px,
+                    behind_tol_m=cfg.geo_cloud_behind_tol_m,
+                )
             regions += change.regions_from_geometric(
                 i,
                 res[k].astype(np.float32),
@@ -221,10 +271,24 @@ def run_detect(ctx: Any) -> None:
                 min_area_px=cfg.geo_min_area_px,
                 min_bbox_side_px=cfg.geo_min_bbox_side_px,
                 max_area_frac=cfg.geo_max_area_frac,
+                cloud_masks=cmasks,
+                cloud_use=use,
             )
 
     def side_rgb(r: change.Region) -> np.ndarray:
         return rec.rgb(r.frame) if r.side == "current" else np.asarray(goal.rgb(r.frame))
+
+    def region_colours(r: change.Region) -> tuple[np.ndarray, np.ndarray]:
+        """Image and mask the descriptor is taken from: a goal region's pixels where goal
+        points were carved take those points' walkthrough colours (what the object looked
+        like to the sensor) when they cover a quarter of it; otherwise the render's."""
+        rgb = side_rgb(r)
+        if r.side == "goal" and profile != "foundation" and r.frame in carve_rgb:
+            c_rgb, carved = carve_rgb[r.frame]
+            use = r.mask & carved
+            if use.sum() >= max(8, 0.25 * r.mask.sum()):
+                return c_rgb, use
+        return rgb, r.mask
 
     models: dict[str, Any] = {}
     labels = [""] * len(regions)
@@ -261,7 +325,8 @@ def run_detect(ctx: Any) -> None:
         dim = int(np.prod(cfg.geo_hist_bins))
         desc = np.zeros((len(regions), dim), np.float32)
         for j, r in enumerate(regions):
-            desc[j] = descriptors.colour_histogram(side_rgb(r), r.mask, tuple(cfg.geo_hist_bins))
+            img, m = region_colours(r)
+            desc[j] = descriptors.colour_histogram(img, m, tuple(cfg.geo_hist_bins))
     rows = [
         {
             "region_id": j,
@@ -1137,7 +1202,7 @@ RUNS = {
 }
 INPUTS = {
     "features": ("render",),
-    "detect": ("render", "features"),
+    "detect": ("render", "features", "pointcloud", "splat"),
     "nodes": ("render", "features", "detect"),
     "refine": ("render", "nodes"),
     "match": ("refine",),
@@ -1151,9 +1216,12 @@ def run_chain(
     configs: dict[str, Any] | None = None,
     *,
     device: str = "cpu",
+    upstream: dict[str, Path] | None = None,
 ) -> dict[str, Path]:
     """Run the five perception stages in order into ``work_dir/<stage>`` without the stage cache
-    (tests and benchmarks; ``splatr process`` uses the registry runner). Returns stage folders."""
+    (tests and benchmarks; ``splatr process`` uses the registry runner). ``upstream``: folders
+    of the ``pointcloud`` / ``splat`` stages (or files in their layout) where the detect stage's
+    3D test needs them. Returns stage folders."""
     import shutil
 
     from splatr_pipeline.perception.config import CONFIGS
@@ -1161,6 +1229,7 @@ def run_chain(
 
     configs = configs or {}
     dirs: dict[str, Path] = {"render": Path(render_dir)}
+    dirs.update({k: Path(v) for k, v in (upstream or {}).items()})
     for name in CHAIN:
         out = Path(work_dir) / name
         if out.exists():
@@ -1172,7 +1241,7 @@ def run_chain(
             config=cfg,
             device=device,
             out_dir=out,
-            inputs={k: dirs[k] for k in INPUTS[name]},
+            inputs={k: dirs[k] for k in INPUTS[name] if k in dirs},
             show_progress=False,
         )
         RUNS[name](ctx)

@@ -239,3 +239,44 @@ def _state(b: Box):
 def _corners(b: Box) -> np.ndarray:
     lo, hi = np.asarray(b.lo), np.asarray(b.hi)
     return np.array([[(hi if k & m else lo)[a] for a, m in enumerate((1, 2, 4))] for k in range(8)])
+
+
+def write_goal_cloud(
+    out_dir,
+    *,
+    seed: int = 0,
+    n_frames: int = 24,
+    size: int = 224,
+    voxel_m: float = 0.018,
+    height_m: float = 1.1,
+):
+    """A walkthrough of the goal-state room fused into a voxel cloud, written in the
+    ``pointcloud`` stage's layout (``points.npz``: points [N, 3] float32 world m, colors [N, 3]
+    in [0, 1]); the tour is lower than the unshuffle tour so the views differ. Returns the dir."""
+    from pathlib import Path
+
+    from splatr_pipeline.perception import geometry
+
+    K = CameraIntrinsics.from_vertical_fov(size, size, 90.0)
+    goal = room(seed)
+    pts, cols = [], []
+    for T in tour(n_frames, height_m=height_m):
+        rgb, depth, _ = render(goal, K, T)
+        ok = depth > 0
+        pts.append(geometry.backproject(ok, depth, K, T))
+        cols.append(rgb[ok].astype(np.float32) / 255.0)
+    p, c = np.concatenate(pts), np.concatenate(cols)
+    keys = np.floor(p / voxel_m).astype(np.int64)
+    _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    sums = np.zeros((len(counts), 6))
+    np.add.at(sums, inv, np.concatenate([p, c], axis=1))
+    mean = sums / counts[:, None]
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(
+        out / "points.npz",
+        points=mean[:, :3].astype(np.float32),
+        colors=mean[:, 3:].astype(np.float32),
+    )
+    return out

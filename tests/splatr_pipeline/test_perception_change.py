@@ -162,3 +162,90 @@ def test_goal_views_are_addressed_by_unshuffle_frame():
     assert views.alpha(12).dtype == np.float32
     with pytest.raises(NotFoundError):
         views.depth_m(5)
+
+
+def _goal_cloud(tmp_path, size=160):
+    from splatr_pipeline.splat.stages import read_pointcloud
+
+    d = synthetic.write_goal_cloud(tmp_path / "pc", seed=0, n_frames=24, size=size)
+    pts, cols = read_pointcloud(d)
+    assert len(pts) == len(cols) > 1000 and (cols >= 0).all() and (cols <= 1).all()
+    return change.GoalCloud.build(pts, colors=cols)
+
+
+def _cloud_masks(depth, T, cloud, **kw):
+    maps = change.cloud_change_maps(depth, K, T, cloud, align_px=1)
+    args = dict(tol_m=0.02, tol_rel=0.0, carve_abs_m=0.02, carve_rel=0.0, close_px=2, open_px=1)
+    return change.cloud_changed_masks(depth, maps, **{**args, **kw}), maps
+
+
+def test_cloud_test_is_quiet_on_an_unchanged_room(tmp_path):
+    """The goal cloud comes from other views (a lower tour): voxel quantisation and new view
+    angles alone must not look like change."""
+    cloud = _goal_cloud(tmp_path)
+    (_, d, _), _, T = _scene(move=False)
+    m, maps = _cloud_masks(d, T, cloud)
+    dist, cloud_z = maps.dist_m, maps.cloud_z_m
+    seen = np.abs(cloud_z - d) < 0.03  # surfaces the goal tour saw too
+    assert seen.mean() > 0.7 and np.percentile(dist[seen], 99) < 0.02
+    # the floor right below the camera is not in the goal cloud (never seen), but lies behind
+    # the cloud's surfaces on no ray: no change either way
+    assert (dist > 0.02).mean() > 0.05
+    assert m["current"].sum() == 0 and m["goal"].sum() == 0
+
+
+def test_cloud_test_finds_both_sides_of_a_move_without_the_render(tmp_path):
+    cloud = _goal_cloud(tmp_path)
+    (rgb, d, inst), (_, gd, ginst), T = _scene(move=True)
+    m, maps = _cloud_masks(d, T, cloud)
+    obj = 11  # obj1's instance id
+    # current: the object where it stands now; goal: where it stood (now seen through)
+    assert m["current"].sum() > 30 and (inst[m["current"]] == obj).mean() > 0.9
+    assert m["goal"].sum() > 30 and (ginst[m["goal"]] == obj).mean() > 0.8
+    assert (inst[m["goal"]] != obj).all()
+    # the carved points carry the walkthrough's colours of the object that is gone
+    colour = np.array(next(b.rgb for b in synthetic.room(0) if b.instance == obj))
+    hit = maps.carved & (ginst == obj)
+    assert hit.sum() > 30
+    assert np.abs(maps.carve_rgb[hit].astype(float).mean(0) - colour).max() < 60
+    # the render residual is not used: a goal render biased 3 cm nearer changes nothing, while
+    # the residual test then paints large areas "goal"
+    res, de, valid = change.geometric_change_maps(rgb, d, rgb, gd - 0.03, np.ones_like(gd))
+    render_masks = change.geometric_changed_masks(
+        res, de, valid, gd - 0.03, depth_abs_m=0.02, depth_rel=0.0, delta_e_threshold=18,
+        align_px=1, open_px=1,
+    )  # fmt: skip
+    assert render_masks["goal"].mean() > 0.1 > 20 * m["goal"].mean()
+    both = change.combine_masks(render_masks, m, {"current": "only", "goal": "only"})
+    assert (both["goal"] == m["goal"]).all() and (both["current"] == m["current"]).all()
+
+
+def test_cloud_test_ignores_surfaces_the_goal_never_saw_in_front_of(tmp_path):
+    """An observed point behind the goal surface on its ray (a place the goal cloud hides) is
+    not a "current" change; a point in front of it, off every goal point, is."""
+    cloud = change.GoalCloud.build(
+        np.stack(np.meshgrid(np.linspace(-1, 1, 101), [2.0], np.linspace(0, 2, 101)), -1)
+        .reshape(-1, 3)
+        .astype(np.float32)
+    )  # a wall at y = 2
+    T = synthetic.look_at([0.0, 0.0, 1.0], [0.0, 2.0, 1.0])
+    far = np.full((160, 160), 2.5, np.float32)  # sees 0.5 m behind the wall
+    near = np.full((160, 160), 1.5, np.float32)  # something 0.5 m in front of it
+    m_far, _ = _cloud_masks(far, T, cloud)
+    m_near, _ = _cloud_masks(near, T, cloud)
+    wall_px = m_near["current"]
+    assert wall_px.mean() > 0.2 and not m_far["current"].any()  # the wall covers ~1/4 of the view
+    # seen through the wall: the wall's points are now gone ("goal")
+    assert m_far["goal"].mean() > 0.2 and not m_near["goal"].any()
+
+
+def test_splat_reach_widens_the_tolerance():
+    pts = np.array([[0.0, 0.0, 0.0]], np.float32)
+    tight = change.GoalCloud.build(pts)
+    wide = change.GoalCloud.build(pts, reach_m=np.array([0.05], np.float32))
+    T = synthetic.look_at([0.0, -1.04, 0.0], [0.0, 0.0, 0.0])
+    d = np.zeros((160, 160), np.float32)
+    d[80, 80] = 1.0  # a point 4 cm in front of the Gaussian's mean
+    a = change.cloud_change_maps(d, K, T, tight, align_px=0).dist_m[80, 80]
+    b = change.cloud_change_maps(d, K, T, wide, align_px=0).dist_m[80, 80]
+    assert a == pytest.approx(0.04, abs=0.005) and b == 0.0

@@ -28,6 +28,7 @@ from splatr_pipeline.perception.tables import MATCHES, nodes_spec
 
 PKG = Path(stages.__file__).parent
 SIZE, FRAMES = 160, 24
+BIAS = 0.05
 
 
 def _episode(root: Path, eid: str, *, with_gt: bool):
@@ -188,3 +189,55 @@ def test_change_score_and_exclusive_surfaces():
     g_only, c_only = stages.exclusive_surfaces(goal, now, 0.025)
     assert len(c_only) == 0 and 90 <= len(g_only) <= 100
     assert np.all(g_only[:, 2] > 0.04)
+
+
+def test_cloud_change_test_survives_a_biased_render(geometric_run, tmp_path):
+    """An untrained splat renders surfaces ~2 cm (up to ~5 cm) in front of the sensor's. With
+    the goal views biased 5 cm nearer, the render-residual test alone keeps false goal nodes;
+    the 3D test against the goal cloud (a walkthrough of the goal room fused into voxels) still
+    finds the moved objects on both sides and keeps no false goal node."""
+    from splatr_pipeline.perception.goal_views import open_goal_views, write_oracle_goal_views
+
+    ep, dirs_geo, changed = geometric_run
+    gv = open_goal_views(dirs_geo["render"])
+    idx = list(gv.frames)
+    rgb = np.stack([np.asarray(gv.rgb(i)) for i in idx])
+    depth = np.stack([np.asarray(gv.depth_m(i)) for i in idx])
+    biased = tmp_path / "biased"
+    write_oracle_goal_views(biased, rgb, np.where(depth > 0, depth - BIAS, 0.0))
+    cloud = synthetic.write_goal_cloud(tmp_path / "pc", seed=0, n_frames=FRAMES, size=SIZE)
+    goal_boxes = synthetic.room(0)
+    cur_boxes, _ = synthetic.shuffled(goal_boxes, 1)
+    moved = [n for n in changed if n.startswith("obj")]
+
+    def kept_nodes(detect_cfg):
+        d = stages.run_chain(
+            ep,
+            biased,
+            tmp_path / detect_cfg.geo_cloud,
+            {"detect": detect_cfg},
+            upstream={"pointcloud": cloud},
+        )
+        rows = read_table(d["refine"] / "nodes.parquet", nodes_spec(128)).to_pylist()
+        return [r for r in rows if r["kept"]]
+
+    def explained(node):
+        boxes = cur_boxes if node["side"] == "current" else goal_boxes
+        return any(
+            np.linalg.norm(np.subtract(node["centroid"], _centre(b.name, boxes))) < 0.3
+            for b in boxes
+            if b.name in changed
+        )
+
+    on = kept_nodes(DetectConfig(geo_cloud="pointcloud", geo_cloud_goal="only"))
+    for side, boxes in (("current", cur_boxes), ("goal", goal_boxes)):
+        for name in moved:
+            c = _centre(name, boxes)
+            assert any(
+                n["side"] == side and np.linalg.norm(np.subtract(n["centroid"], c)) < 0.15
+                for n in on
+            ), (side, name)
+    assert all(explained(n) for n in on if n["side"] == "goal")
+    off = kept_nodes(DetectConfig(geo_cloud="off"))
+    false_goal = [n for n in off if n["side"] == "goal" and not explained(n)]
+    assert len(false_goal) >= 3  # the render test alone: false goal nodes on the tables
