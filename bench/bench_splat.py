@@ -5,11 +5,15 @@ report held-out PSNR/SSIM/depth error, seconds to reach ``--target`` dB (evaluat
 from the clock), Gaussians, peak GPU memory, and render ms/frame at the recording's resolution.
 ``--scaling`` adds, on the first room: time vs number of walkthrough frames, and time per step vs
 Gaussian count (init voxel size, no densification). ``--png`` writes a held-out walkthrough
-frame beside its render. Prints one JSON object (and writes it to ``--out``).
+frame beside its render. ``--variant NAME:FIELD=VALUE,...`` (repeatable) trains every room once
+per variant of the preset (values as JSON), e.g. a sweep of SH degree and depth weight; the point
+clouds are fused once per room. Prints one JSON object (and writes it to ``--out``).
 
     python bench/bench_splat.py --walkthrough EP/walkthrough --preset demo --device cpu
     python bench/bench_splat.py --walkthrough A/walkthrough B/walkthrough --unshuffle A/unshuffle \
         --preset full --device cuda --scaling --out $OUT/bench.json
+    python bench/bench_splat.py --walkthrough A/walkthrough --preset full --device cuda \
+        --variant base: --variant sh3:sh_degree=3 --variant sh3d1:sh_degree=3,depth_weight=1.0
 """
 
 from __future__ import annotations
@@ -37,16 +41,41 @@ from splatr_pipeline.splat.train import (
     views_from_arrays,
 )
 
+_LOADED: dict[Path, tuple] = {}
+
 
 def load(rec_dir: Path):
-    rec = RecordingReader(rec_dir)
-    return rec, rec.rgb_all(), rec.depth_m_all(), rec.poses()
+    """(reader, rgb, depth, poses), read once per recording."""
+    if rec_dir not in _LOADED:
+        rec = RecordingReader(rec_dir)
+        _LOADED[rec_dir] = (rec, rec.rgb_all(), rec.depth_m_all(), rec.poses())
+    return _LOADED[rec_dir]
+
+
+_FUSED: dict[Path, tuple] = {}
 
 
 def fuse(rec, rgb, dep, poses) -> tuple[np.ndarray, np.ndarray, float]:
-    t0 = time.perf_counter()
-    p, c, _ = fuse_frames(zip(rgb, dep, poses), rec.intrinsics)
-    return p, c, time.perf_counter() - t0
+    """The walkthrough point cloud and the seconds its (first) fusion took, fused once per room."""
+    key = Path(rec.path)
+    if key not in _FUSED:
+        t0 = time.perf_counter()
+        p, c, _ = fuse_frames(zip(rgb, dep, poses), rec.intrinsics)
+        _FUSED[key] = (p, c, time.perf_counter() - t0)
+    return _FUSED[key]
+
+
+def parse_variant(text: str) -> tuple[str, dict]:
+    """``NAME:FIELD=VALUE,FIELD=VALUE`` -> (name, overrides); values parsed as JSON if they can be."""
+    name, _, body = text.partition(":")
+    over: dict = {}
+    for item in filter(None, body.split(",")):
+        key, _, raw = item.partition("=")
+        try:
+            over[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            over[key] = raw
+    return name or "preset", over
 
 
 def render_ms(g, poses, K, width, height, device, backend, reps: int = 3) -> dict:
@@ -168,6 +197,7 @@ def main() -> None:
     ap.add_argument("--torch-compare-steps", type=int, default=0,
                     help="also train the first room with the torch backend for this many steps")  # fmt: skip
     ap.add_argument("--png", type=Path)
+    ap.add_argument("--variant", action="append", default=[], metavar="NAME:FIELD=VALUE,...")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -196,14 +226,20 @@ def main() -> None:
 
     resolve_train_settings(cfg, args.device)  # builds gsplat once, outside the timings
     info["setup_seconds"] = time.perf_counter() - t0
-    for k, w in enumerate(args.walkthrough):
-        un = args.unshuffle if k == 0 else None
-        png = args.png if k == 0 else None
-        info["rooms"].append(run_room(w, cfg, args.device, un, png))
-        print(json.dumps({key: info["rooms"][-1][key] for key in (
-            "recording", "heldout_psnr_db", "train_seconds", "seconds_to_target_psnr",
-            "n_gaussians", "render_ms_per_frame_median")}), flush=True)  # fmt: skip
-        save(info, args.out)
+    variants = [parse_variant(v) for v in args.variant] or [("preset", {})]
+    for name, over_v in variants:
+        vcfg = replace(cfg, **over_v)
+        for k, w in enumerate(args.walkthrough):
+            un = args.unshuffle if k == 0 else None
+            png = args.png if k == 0 and name == variants[0][0] else None
+            room = run_room(w, vcfg, args.device, un, png)
+            room.update(variant=name, overrides=over_v)
+            info["rooms"].append(room)
+            print(json.dumps({key: room[key] for key in (
+                "variant", "recording", "heldout_psnr_db", "train_psnr_db", "train_seconds",
+                "seconds_to_target_psnr", "n_gaussians", "render_ms_per_frame_median")}),
+                flush=True)  # fmt: skip
+            save(info, args.out)
     if args.scaling:
         info["scaling"] = scaling(args.walkthrough[0], cfg, args.device)
         save(info, args.out)

@@ -4,6 +4,7 @@
 #
 #   bash bench/gpu_session.sh setup tests perception splat          # one call
 #   bash bench/gpu_session.sh setup scaling process:out/gpu_demo     # a second call
+#   bash bench/gpu_session.sh setup 'sweep:study__dev__0:base:;sh3:sh_degree=3'   # trainer sweep
 #
 # Carry `.whl` (wheels the machine lacks: gsplat, zarr, numcodecs, donfig, google-crc32c, mcap,
 # mcap-protobuf-support, foxglove-schemas-protobuf, zstandard, open_clip_torch, ftfy, wcwidth,
@@ -28,7 +29,8 @@ for s in "$@"; do
     python3 - <<'EOF' | tee "$OUT/versions.txt"
 import importlib, torch
 print("torch", torch.__version__, "cuda", torch.version.cuda)
-for m in ("gsplat", "zarr", "mcap", "open_clip", "segment_anything", "cv2", "pyarrow", "scipy"):
+for m in ("gsplat", "zarr", "mcap", "zstandard", "open_clip", "segment_anything", "cv2", "pyarrow",
+          "scipy", "click", "rich", "numba", "PIL", "open3d", "skfmm", "mujoco", "transformers"):
     try:
         mod = importlib.import_module(m); print(m, getattr(mod, "__version__", "?"))
     except Exception as e:
@@ -42,6 +44,7 @@ EOF
     section tests
     python3 -m pytest -q -m gpu -p no:cacheprovider \
       tests/splatr_pipeline/test_splat_rasterize.py tests/splatr_pipeline/test_perception_models.py \
+      tests/splatr_pipeline/test_splat_sh.py \
       2>&1 | tail -15 | tee "$OUT/pytest_gpu.txt"
     python3 bench/splat_parity.py --out "$OUT/parity.json" 2>&1 | tail -3
     ;;
@@ -64,6 +67,15 @@ EOF
     python3 bench/bench_splat.py --walkthrough $ROOMS/study__dev__0/walkthrough \
       $ROOMS/livingroom__dev__0/walkthrough --preset full --device cuda \
       --png "$OUT/goal_vs_walkthrough_gpu.png" --out "$OUT/bench_splat_full.json" 2>&1 | tail -8
+    ;;
+  sweep:*)
+    # sweep:ROOM[+ROOM...]:VARIANT[;VARIANT...], VARIANT = NAME:FIELD=VALUE,... (bench_splat.py --variant)
+    spec=${s#sweep:}; rooms=${spec%%:*}; vars=${spec#*:}
+    section "sweep $rooms"
+    wt=(); for r in ${rooms//+/ }; do wt+=("$ROOMS/$r/walkthrough"); done
+    va=(); IFS=';' read -ra vv <<< "$vars"; for v in "${vv[@]}"; do va+=(--variant "$v"); done
+    python3 bench/bench_splat.py --walkthrough "${wt[@]}" --preset full --device cuda "${va[@]}" \
+      --out "$OUT/bench_splat_sweep_${rooms//+/_}.json" 2>&1 | grep -E '^\{"variant|Error|error' | tail -20
     ;;
   scaling)
     section scaling

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from splatr_data.errors import ConfigError, DeviceError
+from splatr_pipeline.splat import sh
 from splatr_pipeline.splat.ply import SH_C0, GaussianArrays
 
 if TYPE_CHECKING:
@@ -56,6 +57,11 @@ class TrainConfig:
     lr_quats: float = 1e-3
     lr_opacities: float = 5e-2
     lr_colors: float = 2.5e-3
+    lr_sh_rest: float = 2.5e-3 / 20  # higher-order SH coefficients (3DGS: colour lr / 20)
+    #: view-dependent colour: spherical-harmonics degree 0–3 (0 = one colour per Gaussian),
+    #: raised by one every ``sh_every`` steps up to this (3DGS's schedule)
+    sh_degree: int = 0
+    sh_every: int = 1000
     near_plane: float = 0.05
     eval_every: int = 0  # 0 = evaluate at the end only
     target_psnr: float = 28.0
@@ -231,10 +237,12 @@ def init_gaussians(
     d, _ = cKDTree(pts).query(pts, k=4)
     dist = np.sqrt((d[:, 1:] ** 2).mean(1)).clip(1e-4, None) * cfg.init_scale_mult
     n = len(pts)
+    if not 0 <= cfg.sh_degree <= sh.MAX_DEGREE:
+        raise ConfigError(f"sh_degree must be 0..{sh.MAX_DEGREE}, not {cfg.sh_degree}")
     return GaussianArrays(
         means=pts.astype(np.float32),
         f_dc=((np.clip(cols, 0, 1) - 0.5) / SH_C0).astype(np.float32),
-        f_rest=np.zeros((n, 0), np.float32),
+        f_rest=np.zeros((n, 3 * (sh.num_bases(cfg.sh_degree) - 1)), np.float32),
         opacity_logit=np.full(n, math.log(cfg.init_opacity / (1 - cfg.init_opacity)), np.float32),
         log_scales=np.repeat(np.log(dist)[:, None], 3, 1).astype(np.float32),
         quats_wxyz=np.tile(np.array([1, 0, 0, 0], np.float32), (n, 1)),
@@ -247,7 +255,7 @@ def params_from_arrays(g: GaussianArrays, device: str) -> torch.nn.ParameterDict
     def p(a: np.ndarray) -> torch.nn.Parameter:
         return torch.nn.Parameter(torch.as_tensor(np.ascontiguousarray(a), device=device))
 
-    return torch.nn.ParameterDict(
+    params = torch.nn.ParameterDict(
         {
             "means": p(g.means),
             "scales": p(g.log_scales),
@@ -256,6 +264,16 @@ def params_from_arrays(g: GaussianArrays, device: str) -> torch.nn.ParameterDict
             "sh0": p(g.f_dc),
         }
     )
+    n_rest = g.f_rest.shape[1] if g.f_rest.ndim == 2 else 0
+    if n_rest:  # PLY order is channel-major [N, 3·(K−1)]; training uses [N, K−1, 3]
+        sh.degree_of(n_rest // 3 + 1)  # validates the count
+        params["shN"] = p(g.f_rest.reshape(len(g), 3, n_rest // 3).transpose(0, 2, 1))
+    return params
+
+
+def sh_degree_of(params: Any) -> int:
+    """The SH degree the parameters hold (0 without higher-order coefficients)."""
+    return sh.degree_of(1 + params["shN"].shape[1]) if "shN" in params else 0
 
 
 def arrays_from_params(params: Any) -> GaussianArrays:
@@ -265,10 +283,11 @@ def arrays_from_params(params: Any) -> GaussianArrays:
     n = a("means").shape[0]
     q = a("quats")
     q = q / np.linalg.norm(q, axis=1, keepdims=True).clip(1e-12, None)
+    rest = a("shN").transpose(0, 2, 1).reshape(n, -1) if "shN" in params else np.zeros((n, 0))
     return GaussianArrays(
         means=a("means"),
         f_dc=a("sh0"),
-        f_rest=np.zeros((n, 0), np.float32),
+        f_rest=np.ascontiguousarray(rest, np.float32),
         opacity_logit=a("opacities"),
         log_scales=a("scales"),
         quats_wxyz=q.astype(np.float32),
@@ -283,13 +302,27 @@ def render(
     height: int,
     backend: str = "torch",
     near_plane: float = 0.05,
+    sh_degree: int | None = None,
 ) -> tuple[Tensor, Tensor, Tensor, dict[str, Any]]:
-    """Render RGB [C,H,W,3], expected depth [C,H,W] and alpha [C,H,W] from splat parameters."""
+    """Render RGB [C,H,W,3], expected depth [C,H,W] and alpha [C,H,W] from splat parameters.
+
+    ``sh_degree`` (default: all the parameters hold) limits view-dependent colour; gsplat
+    evaluates the SH itself, the other backends get per-camera colours from :mod:`.sh`.
+    """
     import torch
 
     from splatr_pipeline.splat.rasterize import rasterization
 
-    colors = torch.clamp_min(0.5 + SH_C0 * params["sh0"], 0.0)
+    degree = sh_degree_of(params) if sh_degree is None else sh_degree
+    extra: dict[str, Any] = {}
+    if degree == 0:
+        colors = torch.clamp_min(0.5 + SH_C0 * params["sh0"], 0.0)
+    else:
+        coeffs = torch.cat([params["sh0"][:, None], params["shN"]], dim=1)
+        if backend == "gsplat":
+            colors, extra["sh_degree"] = coeffs, degree
+        else:
+            colors = sh.view_colors(coeffs, params["means"], viewmats, degree)
     rc, ra, meta = rasterization(
         params["means"],
         params["quats"],
@@ -304,6 +337,7 @@ def render(
         render_mode="RGB+ED",
         packed=False,
         backend=backend,
+        **extra,
     )
     return rc[..., :3], rc[..., 3], ra[..., 0], meta
 
@@ -553,6 +587,8 @@ def _train_splat(
         "opacities": cfg.lr_opacities,
         "sh0": cfg.lr_colors,
     }
+    if "shN" in params:
+        lrs["shN"] = cfg.lr_sh_rest
     optimizers = {
         k: torch.optim.Adam([{"params": [params[k]], "lr": lr, "name": k}], eps=1e-15)
         for k, lr in lrs.items()
@@ -574,9 +610,10 @@ def _train_splat(
     t0 = time.perf_counter()
     for step in range(cfg.steps):
         pick = tid[torch.randint(len(train_ids), (cfg.batch_size,), generator=gen).to(device)]
+        degree = min(cfg.sh_degree, step // cfg.sh_every) if cfg.sh_every > 0 else cfg.sh_degree
         rgb, dep, _alpha, meta = render(
             params, views.viewmats[pick], views.Ks[pick], views.width, views.height, backend,
-            cfg.near_plane,
+            cfg.near_plane, degree,
         )  # fmt: skip
         if isinstance(strategy, _GsplatStrategy):
             strategy.step_pre_backward(params, optimizers, step, meta)
@@ -648,6 +685,7 @@ def _train_splat(
         "device": device,
         "backend": backend,
         "strategy": strategy_name,
+        "sh_degree": cfg.sh_degree,
         "scene_scale_m": scene_scale,
         "peak_cuda_mem_mb": peak,
         "config": asdict(cfg),
