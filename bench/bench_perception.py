@@ -18,6 +18,7 @@ with random weights for timing only (its quality numbers mean nothing and are no
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -246,6 +247,19 @@ def render_dir_of(ep) -> Path:
     return current_stage_dir(ep, "render")
 
 
+def upstream_dirs(ep) -> dict[str, Path]:
+    """The episode's ``pointcloud`` / ``splat`` stage folders (the detect stage's 3D test), where
+    a ``splatr process`` run made them."""
+    from splatr_data.errors import NotFoundError
+    from splatr_pipeline.stages import current_stage_dir
+
+    out = {}
+    for name in ("pointcloud", "splat"):
+        with contextlib.suppress(NotFoundError):
+            out[name] = current_stage_dir(ep, name)
+    return out
+
+
 # --- main --------------------------------------------------------------------------------------
 
 
@@ -338,7 +352,10 @@ def main() -> None:
                 synthetic.write_synthetic_episode(
                     ep, work / "render" / eid, seed=k, n_moved=1 + k % 3, n_frames=24
                 )
-            jobs.append((ep, work / "render" / eid, "oracle"))
+            pc = work / "pointcloud" / eid
+            if not (pc / "points.npz").is_file():
+                synthetic.write_goal_cloud(pc, seed=k, n_frames=24)
+            jobs.append((ep, work / "render" / eid, "oracle", {"pointcloud": pc}))
     if args.dataset:
         ds = Dataset.open(args.dataset)
         ids = [e for e in args.episodes.split(",") if e] or ds.episode_ids()
@@ -360,13 +377,15 @@ def main() -> None:
                     write_oracle_goal_views(rd, gv._rgb, gv._depth, gv._alpha)
             else:
                 rd = render_dir_of(ep)
-            jobs.append((ep, rd, args.goal_views))
+            jobs.append((ep, rd, args.goal_views, upstream_dirs(ep)))
 
     per_episode = []
-    for ep, rd, gv in jobs:
+    for ep, rd, gv, up in jobs:
         n_frames = len(ep.open_recording("unshuffle"))
         t0 = time.perf_counter()
-        dirs = stages.run_chain(ep, rd, work / "runs" / ep.episode_id, configs, device=args.device)
+        dirs = stages.run_chain(
+            ep, rd, work / "runs" / ep.episode_id, configs, device=args.device, upstream=up
+        )
         wall = time.perf_counter() - t0
         stage_s = {s: round(read_meta(dirs[s])["seconds"], 3) for s in stages.CHAIN}
         row = {

@@ -153,9 +153,11 @@ class DetectConfig(_ProfileOptions):
     #: "current"; goal points more than carve + carve_rel·depth in front of the observed
     #: surface (now seen through) are "goal". Per side, ``geo_cloud_current`` /
     #: ``geo_cloud_goal`` say how it joins the render-residual masks: "off", "or", "only".
-    geo_cloud: str = "off"
-    geo_cloud_current: str = "or"
-    geo_cloud_goal: str = "or"
+    #: "pointcloud", "only" on both sides since session 3: on 5 large-room dev episodes
+    #: (official budget) %FixedStrict 4 → 47, false nodes 119 → 3 (docs/report/eval-dev-20.md)
+    geo_cloud: str = "pointcloud"
+    geo_cloud_current: str = "only"
+    geo_cloud_goal: str = "only"
     #: a 0.018 m voxel cloud lies within 1.3 cm of 99.9 % of the observed pixels of an
     #: unchanged room (kitchen__dev__2), so 2 cm is already far
     geo_cloud_tol_m: float = 0.02
@@ -169,7 +171,7 @@ class DetectConfig(_ProfileOptions):
     geo_cloud_min_opacity: float = 0.5  # splat source: Gaussians below this are left out
     #: goal regions take their colour descriptor from the carved cloud points' colours (the
     #: walkthrough's pixels of what is gone) where they cover a quarter of it, not the render
-    geo_cloud_goal_colour: bool = False
+    geo_cloud_goal_colour: bool = True
 
 
 @dataclass(frozen=True)
@@ -195,7 +197,9 @@ class NodesConfig(_ProfileOptions):
     geo_tau: float = 0.45
     geo_nn_radius_m: float = 0.04
     geo_min_views: int = 2
-    geo_min_support: float = 0.25
+    #: 0.1 since session 3 (with the detect stage's 3D test few false regions remain, and
+    #: small goal-side objects are detected in fewer of the frames that see them)
+    geo_min_support: float = 0.1
     # the walkthrough's depth must confirm goal nodes and see through current nodes (no GT)
     geo_walkthrough_check: bool = True
     geo_walkthrough_tol_m: float = 0.03
@@ -265,7 +269,9 @@ class MatchConfig(_ProfileOptions):
     #: most false goal nodes of an untrained splat have a box that looks the same in the
     #: walkthrough and the exploration (score 0); 0.05 was chosen on tiny and livingroom dev
     #: episodes (right moves 9 → 13 of 18 tiny, false moves 11 → 4)
-    min_change: float = 0.05
+    #: 0.0 (off) since session 3: with the 3D change test the false goal nodes it was for are
+    #: gone, and it dropped right ones (kitchen__dev__2's milk: 0.047)
+    min_change: float = 0.0
     #: geometric: describe colours from the sensor images where the nodes' points are seen
     #: (walkthrough for goal nodes, exploration for current nodes) instead of the detect
     #: stage's histograms (goal side from renders); ``geo_hist_bins`` as in DetectConfig

@@ -41,11 +41,19 @@ def _episode(root: Path, eid: str, *, with_gt: bool):
     return ep, root / f"render_{eid}", changed
 
 
+def _goal_cloud(root: Path) -> dict[str, Path]:
+    """The detect stage's 3D test needs the goal cloud (a fused walkthrough of the goal room)."""
+    return {
+        "pointcloud": synthetic.write_goal_cloud(root / "pc", seed=0, n_frames=FRAMES, size=SIZE)
+    }
+
+
 @pytest.fixture(scope="module")
 def geometric_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("geo")
     ep, render, changed = _episode(root, "box__dev__0", with_gt=True)
-    dirs = stages.run_chain(ep, render, root / "work")
+    dirs = stages.run_chain(ep, render, root / "work", upstream=_goal_cloud(root))
+    dirs["pointcloud"] = root / "pc"
     return ep, dirs, changed
 
 
@@ -97,7 +105,7 @@ def test_no_perception_stage_reads_ground_truth(geometric_run, tmp_path):
     ep, render, _ = _episode(tmp_path, "box__dev__0", with_gt=False)
     assert not (ep.recording_dir("unshuffle") / "arrays.zarr" / "seg").exists()
     assert not (ep.dir / "ground_truth").exists()
-    dirs = stages.run_chain(ep, render, tmp_path / "work")
+    dirs = stages.run_chain(ep, render, tmp_path / "work", upstream=_goal_cloud(tmp_path))
     for stage, table in [("detect", "regions"), ("refine", "nodes"), ("match", "matches")]:
         a = pq.read_table(dirs_gt[stage] / f"{table}.parquet")
         b = pq.read_table(dirs[stage] / f"{table}.parquet")
@@ -205,7 +213,7 @@ def test_cloud_change_test_survives_a_biased_render(geometric_run, tmp_path):
     depth = np.stack([np.asarray(gv.depth_m(i)) for i in idx])
     biased = tmp_path / "biased"
     write_oracle_goal_views(biased, rgb, np.where(depth > 0, depth - BIAS, 0.0))
-    cloud = synthetic.write_goal_cloud(tmp_path / "pc", seed=0, n_frames=FRAMES, size=SIZE)
+    cloud = dirs_geo["pointcloud"]
     goal_boxes = synthetic.room(0)
     cur_boxes, _ = synthetic.shuffled(goal_boxes, 1)
     moved = [n for n in changed if n.startswith("obj")]
@@ -229,7 +237,7 @@ def test_cloud_change_test_survives_a_biased_render(geometric_run, tmp_path):
             if b.name in changed
         )
 
-    on = kept_nodes(DetectConfig(geo_cloud="pointcloud", geo_cloud_goal="only"))
+    on = kept_nodes(DetectConfig())  # the default: the 3D test on both sides
     for side, boxes in (("current", cur_boxes), ("goal", goal_boxes)):
         for name in moved:
             c = _centre(name, boxes)
@@ -241,3 +249,15 @@ def test_cloud_change_test_survives_a_biased_render(geometric_run, tmp_path):
     off = kept_nodes(DetectConfig(geo_cloud="off"))
     false_goal = [n for n in off if n["side"] == "goal" and not explained(n)]
     assert len(false_goal) >= 3  # the render test alone: false goal nodes on the tables
+
+
+def test_the_3d_test_without_a_goal_cloud_fails_naming_the_input(geometric_run, tmp_path):
+    from splatr_data.errors import NotFoundError
+
+    ep, dirs_geo, _ = geometric_run
+    with pytest.raises(NotFoundError, match="pointcloud"):
+        stages.run_chain(ep, dirs_geo["render"], tmp_path / "w")
+    # with the test off the render residual alone runs as before
+    stages.run_chain(
+        ep, dirs_geo["render"], tmp_path / "w", {"detect": DetectConfig(geo_cloud="off")}
+    )
