@@ -210,16 +210,17 @@ def voxel_downsample_np(
     if voxel_m <= 0 or len(points) == 0:
         return points, colors
     ijk = np.floor((points - (points.min(0) - 0.5 * voxel_m)) / voxel_m).astype(np.int64)
-    _, inv, counts = np.unique(ijk, axis=0, return_inverse=True, return_counts=True)
+    dims = ijk.max(0) + 1
+    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]  # lexicographic (i, j, k)
+    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
     inv = inv.reshape(-1)
     n = len(counts)
-    out_p = np.zeros((n, 3))
-    out_c = np.zeros((n, 3))
-    np.add.at(out_p, inv, points)
-    np.add.at(out_c, inv, colors)
-    return (out_p / counts[:, None]).astype(np.float32), (out_c / counts[:, None]).astype(
-        np.float32
-    )
+
+    def mean(v: np.ndarray) -> np.ndarray:
+        cols = [np.bincount(inv, weights=v[:, d], minlength=n) for d in range(v.shape[1])]
+        return (np.stack(cols, 1) / counts[:, None]).astype(np.float32)
+
+    return mean(points), mean(colors)
 
 
 def init_gaussians(
