@@ -4,6 +4,7 @@
 #
 #   bash bench/gpu_session.sh setup tests perception splat          # one call
 #   bash bench/gpu_session.sh setup scaling process:out/gpu_demo     # a second call
+#   bash bench/gpu_session.sh install demo     # splatr demo end to end (no gsplat build needed)
 #   bash bench/gpu_session.sh setup 'sweep:study__dev__0:base:;sh3:sh_degree=3'   # trainer sweep
 #
 # Carry `.whl` (wheels the machine lacks: gsplat, zarr, numcodecs, donfig, google-crc32c, mcap,
@@ -22,10 +23,11 @@ section() { echo "=== $1 $(date +%T)"; }
 
 for s in "$@"; do
   case "$s" in
-  setup)
-    section setup
+  install|setup)
+    section "$s"
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
     python3 -m pip install --quiet --no-deps --target /tmp/pylib .whl/*.whl 2>&1 | tail -2
+    [ "$s" = install ] && continue  # wheels only; setup also builds gsplat
     python3 - <<'EOF' | tee "$OUT/versions.txt"
 import importlib, torch
 print("torch", torch.__version__, "cuda", torch.version.cuda)
@@ -76,6 +78,28 @@ EOF
     va=(); IFS=';' read -ra vv <<< "$vars"; for v in "${vv[@]}"; do va+=(--variant "$v"); done
     python3 bench/bench_splat.py --walkthrough "${wt[@]}" --preset full --device cuda "${va[@]}" \
       --out "$OUT/bench_splat_sweep_${rooms//+/_}.json" 2>&1 | grep -E '^\{"variant|Error|error' | tail -20
+    ;;
+  demo)
+    # `splatr demo` end to end: carry .whl_sim (MuJoCo wheels, scikit-fmm source + its build
+    # tools, glvnd's EGL loader) and .cache/world_assets (scripts/pack_world_assets.py --rooms tiny)
+    section demo
+    python3 -m pip install --quiet --no-deps --target /tmp/pylib .whl_sim/*.whl 2>&1 | tail -2
+    python3 -m pip install --quiet --no-deps --target /tmp/mbuild .whl_sim/build/*.whl 2>&1 | tail -2
+    PATH=/tmp/mbuild/bin:$PATH PYTHONPATH=/tmp/mbuild python3 -m pip wheel --quiet --no-deps \
+      --no-build-isolation -w /tmp/skfmm .whl_sim/build/scikit_fmm-*.tar.gz 2>&1 | tail -3
+    python3 -m pip install --quiet --no-deps --target /tmp/pylib /tmp/skfmm/*.whl 2>&1 | tail -2
+    (ldconfig -p | grep -iE 'libEGL|libOSMesa|libGLX_nvidia|libnvidia-egl' || echo "no EGL/OSMesa in ldconfig") \
+      | tee "$OUT/gl_libs.txt"
+    export LD_LIBRARY_PATH="${LD_LIBRARY_PATH:+$LD_LIBRARY_PATH:}$PWD/.whl_sim/gl"
+    if ldconfig -p | grep -q libEGL_nvidia && [ ! -d /usr/share/glvnd/egl_vendor.d ]; then
+      echo '{"file_format_version":"1.0.0","ICD":{"library_path":"libEGL_nvidia.so.0"}}' > /tmp/10_nvidia.json
+      export __EGL_VENDOR_LIBRARY_FILENAMES=/tmp/10_nvidia.json
+    fi
+    export PYTHONPATH="$PWD/.cache/world_assets:$PYTHONPATH" SPLATR_CACHE_DIR=/tmp/splatr_cache
+    /usr/bin/time -v python3 -m splatr_pipeline demo --out /tmp/demo_gpu 2>&1 | tail -60 \
+      | tee "$OUT/demo_gpu.txt"
+    cp /tmp/demo_gpu/timings.json "$OUT/demo_gpu_timings.json" 2>/dev/null
+    cp /tmp/demo_gpu/*.html "$OUT/" 2>/dev/null
     ;;
   scaling)
     section scaling

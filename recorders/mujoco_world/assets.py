@@ -212,16 +212,39 @@ def small_texture(path: Path, max_px: int = MAX_TEXTURE_PX) -> Path:
         return path  # MuJoCo reports unreadable files itself
 
 
-def _fixed_xml(root: Path, xml_path: Path) -> str:
-    """The asset XML with load-time fixes applied (paths, duplicate names, bad tags)."""
+def _parse(xml_path: Path) -> tuple[ET.Element, str, str]:
+    """The asset XML's root element and its compiler's mesh and texture folders."""
     try:
-        tree = ET.parse(xml_path)
+        top = ET.parse(xml_path).getroot()
     except ET.ParseError as exc:
         raise CorruptFileError(f"asset XML does not parse: {exc}", xml_path) from exc
-    top = tree.getroot()
     compiler = top.find("compiler")
     meshdir = compiler.get("meshdir", "") if compiler is not None else ""
     texdir = compiler.get("texturedir", "") if compiler is not None else ""
+    return top, meshdir, texdir
+
+
+def _file_path(root: Path, xml_dir: Path, el: ET.Element, meshdir: str, texdir: str) -> Path | None:
+    """The absolute file an element names (mesh, texture, hfield, skin), else None."""
+    file = el.get("file")
+    if not file or el.tag not in ("mesh", "texture", "hfield", "skin"):
+        return None
+    return _resolve(root, xml_dir, meshdir if el.tag == "mesh" else texdir, file)
+
+
+def asset_files(key: str) -> list[Path]:
+    """Every file asset ``key``'s XML references (meshes, textures, …), absolute, originals."""
+    root = asset_root()
+    xml_path = root / CATALOG[key].xml
+    top, meshdir, texdir = _parse(xml_path)
+    paths = (_file_path(root, xml_path.parent, el, meshdir, texdir) for el in top.iter())
+    return sorted({p for p in paths if p is not None and p.exists()})
+
+
+def _fixed_xml(root: Path, xml_path: Path) -> str:
+    """The asset XML with load-time fixes applied (paths, duplicate names, bad tags)."""
+    top, meshdir, texdir = _parse(xml_path)
+    compiler = top.find("compiler")
     if compiler is not None:
         for attr in ("meshdir", "texturedir", "assetdir"):
             compiler.attrib.pop(attr, None)
@@ -239,10 +262,8 @@ def _fixed_xml(root: Path, xml_path: Path) -> str:
                     parent.remove(child)
                     continue
                 seen.add((child.tag, name))
-            file = child.get("file")
-            if file and child.tag in ("mesh", "texture", "hfield", "skin"):
-                sub = meshdir if child.tag == "mesh" else texdir
-                resolved = _resolve(root, xml_dir, sub, file)
+            resolved = _file_path(root, xml_dir, child, meshdir, texdir)
+            if resolved is not None:
                 if child.tag == "texture" and resolved.exists():
                     resolved = small_texture(resolved)
                 child.set("file", str(resolved))
