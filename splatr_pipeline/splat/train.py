@@ -4,7 +4,9 @@ Gaussians start one per voxel of the walkthrough point cloud (voxel colour, isot
 the 3 nearest neighbours, high opacity): with metric depth and exact poses that already renders
 close to the recorded views, and training refines it. Loss = (1 − λ)·L1 + λ·D-SSIM on RGB
 (λ = 0.2) + ``depth_weight``·L1 on expected depth (metres, valid pixels). Every
-``holdout_every``-th view is held out and only evaluated.
+``holdout_every``-th view is held out and only evaluated. Colour is one RGB value per Gaussian
+unless ``sh_degree`` > 0 adds view-dependent spherical harmonics (:mod:`.sh`), raised one degree
+every ``sh_every`` steps as in 3DGS.
 
 Densification: ``"default"`` is gsplat's ``DefaultStrategy`` (needs CUDA + gsplat), ``"mcmc"``
 gsplat's ``MCMCStrategy``, ``"prune"`` our own opacity pruning (any device), ``"none"``.
