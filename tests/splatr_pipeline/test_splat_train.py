@@ -60,3 +60,36 @@ def test_training_reaches_psnr_floor_and_improves():
     assert m["heldout_psnr_db"] >= 26.0
     assert m["train_psnr_db"] > before["train_psnr_db"] + 1.0
     assert m["heldout_depth_abs_err_m"] < 0.1
+
+
+@pytest.mark.sim
+def test_training_on_a_recorded_embedded_episode_reaches_a_psnr_floor(tmp_path):
+    """The tiny room's walkthrough, recorded by the MuJoCo world (64², 60 steps), fits to a
+    held-out PSNR floor with the CPU test preset: the world's static lighting makes every view
+    of a surface agree, which a splat can fit."""
+    pytest.importorskip("torch")
+    pytest.importorskip("mujoco")
+    from dataclasses import replace
+
+    from recorders.mujoco_world.episodes import episode_spec
+    from recorders.mujoco_world.world import MujocoWorld
+    from recorders.protocol import WorldSettings
+    from recorders.record import record_stage
+    from splatr_data.dataset import Dataset
+    from splatr_data.types import StepBudget
+    from splatr_pipeline.splat.train import preset, train_splat, views_from_recording
+
+    spec = replace(episode_spec("tiny__dev__0"), budget=StepBudget(60, 1), width=64, height=64)
+    world = MujocoWorld(WorldSettings(width=64, height=64))
+    try:
+        ep = Dataset.create(tmp_path / "ds").episode(spec.episode_id)
+        ep.write_spec(spec)
+        record_stage(world, spec, ep, "walkthrough")
+    finally:
+        world.close()
+    rec = ep.open_recording("walkthrough")
+    pts, cols, _ = fuse_frames(zip(rec.rgb_all(), rec.depth_m_all(), rec.poses()), rec.intrinsics,
+                               use_open3d=False)  # fmt: skip
+    m = train_splat(pts, cols, views_from_recording(rec), preset("tiny")).metrics
+    assert m["n_heldout_views"] >= 5 and m["steps"] == 60
+    assert m["heldout_psnr_db"] >= 27.0, m["heldout_psnr_db"]
