@@ -322,6 +322,12 @@ def main() -> None:
     ap.add_argument(
         "--weights-dir", type=Path, default=Path(tempfile.gettempdir()) / "splatr_random_weights"
     )
+    ap.add_argument(
+        "--from-stages",
+        action="store_true",
+        help="score the dataset's current stage outputs (of `splatr eval`/`process`) as they are,"
+        " without running the perception stages again",
+    )
     ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     ap.add_argument(
@@ -383,11 +389,16 @@ def main() -> None:
     for ep, rd, gv, up in jobs:
         n_frames = len(ep.open_recording("unshuffle"))
         t0 = time.perf_counter()
-        dirs = stages.run_chain(
-            ep, rd, work / "runs" / ep.episode_id, configs, device=args.device, upstream=up
-        )
-        wall = time.perf_counter() - t0
+        if args.from_stages:
+            from splatr_pipeline.stages import current_stage_dir
+
+            dirs = {s: current_stage_dir(ep, s) for s in stages.CHAIN}
+        else:
+            dirs = stages.run_chain(
+                ep, rd, work / "runs" / ep.episode_id, configs, device=args.device, upstream=up
+            )
         stage_s = {s: round(read_meta(dirs[s])["seconds"], 3) for s in stages.CHAIN}
+        wall = sum(stage_s.values()) if args.from_stages else time.perf_counter() - t0
         row = {
             "episode": ep.episode_id,
             "goal_views": gv,
