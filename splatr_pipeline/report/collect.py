@@ -190,9 +190,9 @@ def build_report(
         note = (
             "Per frame: the observation, the goal splat rendered at the same pose, and the change "
             "mask. Red: object present now (current side); blue: present in the goal (goal "
-            "side). The side comes from the observed depth against the goal's geometry: a point "
-            "with no goal surface near it is current, a goal surface the camera now sees "
-            "through is goal."
+            "side). Geometric profile: a point with no goal surface near it is current, a goal "
+            "surface the camera now sees through is goal; foundation profile: the sign of "
+            "observed minus rendered depth."
         )
         if regions is None:
             note += " (No detect stage output yet: run `splatr process`.)"
