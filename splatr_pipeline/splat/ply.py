@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from splatr_data.errors import CorruptFileError, SchemaMismatchError
+from splatr_pipeline.splat.sh import C0
 
-SH_C0 = 0.28209479177387814
+SH_C0 = C0  # degree-0 SH basis constant: colour = 0.5 + SH_C0 · f_dc
 
 
 @dataclass
