@@ -237,10 +237,10 @@ def build_room(name: str) -> BuiltRoom:
     # no MSAA: a resolved depth buffer holds sample 0, which is not at the pixel centre
     spec.visual.quality.offsamples = 0
     # Static lighting only: MuJoCo's headlight is a directional light along the camera's axis, so
-    # with it a surface's brightness changed with the agent's heading. Rooms (and AI2-THOR's)
-    # are lit from fixed lights;
-    # a view-dependent light cost the goal splat 11 dB of held-out PSNR (study__dev__0, demo
-    # preset: 19.7 → 30.7 dB) and made colour changes between goal render and observation.
+    # with it a surface's brightness changed with the agent's heading. Rooms (and AI2-THOR's) are
+    # lit from fixed lights. The view-dependent light cost the goal splat 11 dB of held-out PSNR
+    # (study__dev__0, demo preset: 19.7 → 30.7 dB) and put false colour changes between goal
+    # render and observation.
     spec.visual.headlight.ambient = [0.62, 0.62, 0.62]
     spec.visual.headlight.diffuse = [0.0, 0.0, 0.0]
     spec.visual.headlight.specular = [0.0, 0.0, 0.0]
