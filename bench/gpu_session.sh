@@ -101,6 +101,19 @@ EOF
     cp /tmp/demo_gpu/timings.json "$OUT/demo_gpu_timings.json" 2>/dev/null
     cp /tmp/demo_gpu/*.html "$OUT/" 2>/dev/null
     ;;
+  perception_ds:*)
+    # perception_ds:DATASET: the geometric profile on recorded embedded episodes (carry a dataset
+    # of recordings only; its pointcloud/splat/render stages are made here, untrained splats as in
+    # the eval tables), then its seconds per unshuffle frame and quality on CUDA
+    ds=${s#perception_ds:}
+    section "perception_ds $ds"
+    rm -rf /tmp/ds_perc && cp -r "$ds" /tmp/ds_perc
+    python3 -m splatr_pipeline process /tmp/ds_perc --stages pointcloud,splat,render --device cuda \
+      --profile geometric --set splat.steps=0 --set splat.max_init_gaussians=100000 \
+      --set render.backend=torch 2>&1 | grep -vE 'it/s|s/it' | tail -8
+    python3 bench/bench_perception.py --dataset /tmp/ds_perc --goal-views render \
+      --profile geometric --device cuda --out "$OUT/perception_geometric_ds_cuda.json" 2>&1 | tail -3
+    ;;
   scaling)
     section scaling
     python3 bench/bench_splat.py --walkthrough $ROOMS/livingroom__dev__0/walkthrough \

@@ -340,7 +340,7 @@ def cloud_change_maps(
     z = depth[v, u]
     pc = np.stack([(u + 0.5 - K.cx) / K.fx * z, (v + 0.5 - K.cy) / K.fy * z, z], axis=1)
     pw = pc @ T[:3, :3].T + T[:3, 3]
-    d, idx = cloud.tree.query(pw, k=1, distance_upper_bound=query_cap_m)
+    d, idx = cloud.tree.query(pw, k=1, distance_upper_bound=query_cap_m, workers=-1)
     found = np.isfinite(d)
     d = np.where(found, d - cloud.reach_m[np.minimum(idx, len(cloud.points) - 1)], query_cap_m)
     dist = np.zeros((h, w), np.float32)
