@@ -14,6 +14,7 @@ counts objects newly misplaced by false matches.
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from collections import Counter
@@ -506,10 +507,12 @@ def evaluate(
     ``on_record_step(stage, step, budget)`` is handed to the recorder.
     """
     from recorders.record import episode_complete, record_episode
+    from splatr_pipeline.execute.config import split_overrides
     from splatr_pipeline.execute.run import execute_episode
     from splatr_pipeline.stages import ProcessOptions, run_stages
 
     budget = StepBudget.named(options.budget_name)
+    stage_overrides, exec_config = split_overrides(options.overrides)
     extra: dict[str, dict[str, float]] = {}
     world = None
     try:
@@ -549,11 +552,11 @@ def evaluate(
                     profile=options.profile,
                     preset=options.preset,
                     show_progress=options.show_progress,
-                    overrides=options.overrides,
+                    overrides=stage_overrides,
                 ),
             )
             ep = dataset.episode(eid)
-            if not options.reexecute and _result_current(ep, options, runs):
+            if not options.reexecute and _result_current(ep, options, runs, exec_config):
                 if on_episode:
                     on_episode(eid, "done")
                 continue
@@ -567,6 +570,7 @@ def evaluate(
                 world,
                 budget=budget,
                 budget_name=options.budget_name,
+                config=exec_config,
                 top_views=options.top_views,
             )
             if on_episode:
@@ -596,11 +600,14 @@ def _profile_of(dataset: Dataset, episode_ids: Sequence[str]) -> str | None:
     return None
 
 
-def _result_current(ep: EpisodeStore, options: EvalOptions, runs) -> bool:
-    """An execution result exists for this budget, newer than every stage output it used."""
+def _result_current(ep: EpisodeStore, options: EvalOptions, runs, config) -> bool:
+    """An execution result exists for this budget and executor config, newer than every stage
+    output it used."""
     if not has_result(ep.results_dir):
         return False
     r = read_result(ep.results_dir)
     if r.budget_name != options.budget_name:
+        return False
+    if json.loads(json.dumps(r.config)) != json.loads(json.dumps(asdict(config))):
         return False
     return not any(not run.cached for run in runs)

@@ -288,6 +288,11 @@ def run_stages(
 ) -> list[StageRun]:
     """Run (or reuse) the requested stages of one episode, in order."""
     options = options or ProcessOptions()
+    unknown = sorted(set(options.overrides) - set(stage_names()))
+    if unknown:
+        raise ConfigError(
+            f"--set: no stage named {', '.join(unknown)}; stages: {', '.join(stage_names())}"
+        )
     device = resolve_device(options.device)
     episode = dataset.require_episode(episode_id)
     cache = episode.stage_cache

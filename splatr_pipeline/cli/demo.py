@@ -56,6 +56,7 @@ def demo(
     from splatr_data.dataset import Dataset
     from splatr_data.types import StepBudget
     from splatr_pipeline.evaluate import open_world
+    from splatr_pipeline.execute.config import split_overrides
     from splatr_pipeline.execute.run import execute_episode
     from splatr_pipeline.report.collect import write_report
     from splatr_pipeline.stages import ProcessOptions, run_stages
@@ -105,8 +106,9 @@ def demo(
         else:
             console.print("recordings exist; reusing them")
 
+        stage_overrides, exec_config = split_overrides(parse_set(settings))
         options = ProcessOptions(
-            device=device, profile=profile, preset=preset, overrides=parse_set(settings)
+            device=device, profile=profile, preset=preset, overrides=stage_overrides
         )
         for run in run_stages(ds, spec.episode_id, options):
             timings[run.stage] = run.seconds if not run.cached else 0.0
@@ -127,6 +129,7 @@ def demo(
                 world,
                 budget=budget,
                 budget_name=budget_name,
+                config=exec_config,
                 top_views=True,
                 progress=progress,
             )

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from splatr_pipeline.cli.options import ai2thor_build_option
+from splatr_pipeline.cli.options import ai2thor_build_option, parse_set
 
 
 @click.command()
@@ -22,25 +22,51 @@ from splatr_pipeline.cli.options import ai2thor_build_option
     type=click.Choice(["official", "splatr"]),
     help="Step budget (default: the one each episode was recorded with).",
 )
+@click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="execute.FIELD=VALUE",
+    help="Override an executor setting (splatr_pipeline/execute/config.py), e.g. "
+    "execute.probes=false.",
+)
 @ai2thor_build_option
 def execute(
-    dataset_path: Path, world_name: str, episodes: str | None, budget_name: str | None
+    dataset_path: Path,
+    world_name: str,
+    episodes: str | None,
+    budget_name: str | None,
+    settings: tuple[str, ...],
 ) -> None:
     """Reset each episode's unshuffle stage, replay its matches (pick/place/open), score it."""
     from rich.console import Console
     from tqdm.auto import tqdm
 
     from splatr_data.dataset import Dataset
+    from splatr_data.errors import ConfigError
     from splatr_data.types import StepBudget
     from splatr_pipeline.evaluate import open_world
+    from splatr_pipeline.execute.config import execute_config
     from splatr_pipeline.execute.run import execute_episode
 
+    over = parse_set(settings)
+    if set(over) - {"execute"}:
+        raise ConfigError(f"--set: `splatr execute` takes execute.FIELD only, not {sorted(over)}")
+    config = execute_config(over.get("execute"))
     ds = Dataset.open(dataset_path)
     ids = [e.strip() for e in episodes.split(",") if e.strip()] if episodes else ds.episode_ids()
     eps = [ds.require_episode(eid) for eid in ids]
     budget = StepBudget.named(budget_name) if budget_name else None
     ds.add_provenance(
-        "splatr execute", {"options": {"world": world_name, "episodes": ids, "budget": budget_name}}
+        "splatr execute",
+        {
+            "options": {
+                "world": world_name,
+                "episodes": ids,
+                "budget": budget_name,
+                "set": list(settings),
+            }
+        },
     )
     console = Console(stderr=True)
     world = None
@@ -61,6 +87,7 @@ def execute(
                     world,
                     budget=budget,
                     budget_name=budget_name or "spec",
+                    config=config,
                     progress=progress,
                 )
             console.print(

@@ -56,7 +56,7 @@ set_option = click.option(
     "settings",
     multiple=True,
     metavar="STAGE.FIELD=VALUE",
-    help="Override a stage setting (as in `splatr process`).",
+    help="Override a stage setting (as in `splatr process`); execute.FIELD sets the executor.",
 )
 
 

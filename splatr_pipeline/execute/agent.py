@@ -434,10 +434,11 @@ class Rearranger:
         self, ev: np.ndarray, openness: float, fallback: tuple[float, float]
     ) -> tuple[StepResult, tuple[float, float]]:
         """Open the part to ``openness`` where it is now: a pixel whose observed surface lies in
-        the evidence's height band (± ``probe_box_margin_m``) within ``probe_box_travel_m``
-        horizontally of the evidence's bounds (a drawer or door moves sideways, not up or
-        down), nearest the band's middle. Tries a few such pixels (refusals change nothing),
-        then ``fallback`` (the pixel that worked last)."""
+        the height band of ``ev`` (± ``probe_box_margin_m``; the part's moved surface or the
+        evidence) within ``probe_box_travel_m`` horizontally of its bounds (a drawer or door
+        moves sideways, not up or down). First ``fallback`` (the pixel that worked last) where
+        ``probe_same_pixel`` and its surface is in the band, then the band's pixels nearest its
+        middle (a few; refusals change nothing), then ``fallback`` regardless."""
         from splatr_pipeline.execute.geometry import backproject
 
         cfg = self.config
@@ -453,11 +454,19 @@ class Rearranger:
         if inside.sum() < 3:
             return self._pixel_action(ActionKind.OPEN, fallback, openness=openness), fallback
         h, w = obs.depth_m.shape
+        tried: list[tuple[float, float]] = []
+        if self.config.probe_same_pixel:
+            # the pixel that moved the part last, while its surface is still in the band
+            px = min(int(fallback[0] * w), w - 1), min(int(fallback[1] * h), h - 1)
+            if inside[px[1], px[0]]:
+                tried.append(fallback)
+                res = self._pixel_action(ActionKind.OPEN, fallback, openness=openness)
+                if res.success:
+                    return res, fallback
         ys, xs = np.nonzero(inside)
         p = pts[ys, xs]
         mid = 0.5 * (ev.min(0) + ev.max(0))
         rank = np.abs(p[:, 2] - mid[2]) + 0.25 * np.linalg.norm(p[:, :2] - mid[None, :2], axis=1)
-        tried: list[tuple[float, float]] = []
         for k in np.argsort(rank):
             uv = ((xs[k] + 0.5) / w, (ys[k] + 0.5) / h)
             if any(abs(uv[0] - a) + abs(uv[1] - b) < 0.05 for a, b in tried):
@@ -470,6 +479,23 @@ class Rearranger:
                 break
         # last: the pixel that worked before
         return self._pixel_action(ActionKind.OPEN, fallback, openness=openness), fallback
+
+    def _moved_surface(self, depth_before: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+        """World points of the surface that moved since ``depth_before`` (the agent stands
+        still during a sweep, so only the operated part changes the view): at each pixel whose
+        depth changed by more than ``probe_tol_m``, the nearer of the two surfaces. Where fewer
+        than ``probe_moved_min_px`` pixels changed (or tracking is off), ``fallback``."""
+        from splatr_pipeline.execute.geometry import backproject
+
+        cfg = self.config
+        if not cfg.probe_track_moved:
+            return fallback
+        d0, d1 = depth_before, self.obs.depth_m
+        changed = (d0 > 0) & (d1 > 0) & (np.abs(d1 - d0) > cfg.probe_tol_m)
+        if int(changed.sum()) < cfg.probe_moved_min_px:
+            return fallback
+        near = np.where(changed, np.minimum(d0, d1), 0.0)
+        return backproject(near, self.obs.T_world_cam, self.obs.intrinsics)[changed]
 
     def _setting_score(
         self, goal_pts: np.ndarray, cur_pts: np.ndarray, depth0: np.ndarray
@@ -531,20 +557,22 @@ class Rearranger:
                 return
             tried = {first: self._setting_score(goal_pts, cur_pts, depth0)}
             last = first
-            ev = np.concatenate([goal_pts, cur_pts])
+            # the part to keep acting on: the evidence, until an action shows which surface moves
+            part = self._moved_surface(depth0, np.concatenate([goal_pts, cur_pts]))
             for c in cfg.probe_openness[1:]:
                 _, ag, ac, _ = tried[last]
                 if ag >= cfg.probe_done_goal and ac <= cfg.probe_done_current:
                     break
-                # act where the part is now: the surface in the evidence's height band (the
-                # part slides sideways between the two states), nearest its middle
-                res, pixel = self._open_in_box(ev, c, fallback=pixel)
+                before = self.obs.depth_m.copy()
+                res, pixel = self._open_in_box(part, c, fallback=pixel)
                 if not res.success:
                     out.message = res.message
                     break
+                part = self._moved_surface(before, part)
                 last = c
                 tried[c] = self._setting_score(goal_pts, cur_pts, depth0)
-            best = max(tried, key=lambda c: tried[c][0])
+            top = max(v[0] for v in tried.values())
+            best = min(c for c in tried if tried[c][0] >= top - cfg.probe_plateau_eps)
             gain = tried[best][0] - (ag0 - ac0)
             if gain >= cfg.probe_margin and (
                 tried[best][1] >= cfg.probe_min_goal
@@ -563,7 +591,7 @@ class Rearranger:
                 + f" -> {final:.2f}"
             )
             if final != last:
-                res, _ = self._open_in_box(ev, final, fallback=pixel)
+                res, _ = self._open_in_box(part, final, fallback=pixel)
                 if not res.success:
                     out.status = "open_failed"
                     return

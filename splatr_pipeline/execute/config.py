@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import Any
+
+from splatr_data.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -57,6 +61,19 @@ class ExecuteConfig:
     #: ``probe_box_travel_m`` horizontally of the evidence
     probe_box_margin_m: float = 0.03
     probe_box_travel_m: float = 0.3
+    #: every step of a sweep acts first at the pixel that moved the part last (the same part:
+    #: a dresser's drawers lie a few centimetres apart) while its surface is in the part's
+    #: height band; the band's middle only where that pixel left the band or is refused
+    probe_same_pixel: bool = True
+    #: of the settings scoring within this of the best, keep the least open: a part opened
+    #: beyond its goal hides the goal surface rather than contradicting it, so scores plateau
+    #: above the goal setting (0 keeps the best score)
+    probe_plateau_eps: float = 0.05
+    #: the sweep follows the surface its last action moved (the pixels whose depth changed by
+    #: more than ``probe_tol_m``, at least this many) instead of the evidence's height band,
+    #: which can span two drawers
+    probe_track_moved: bool = True
+    probe_moved_min_px: int = 20
     #: a point agrees with the view when |observed depth - its depth| < abs + rel * depth
     probe_tol_m: float = 0.04
     probe_tol_rel: float = 0.01
@@ -78,3 +95,26 @@ class ExecuteConfig:
     probe_strong_margin: float = 0.75
     #: pixels tried per view to find something that opens
     probe_pixels: int = 3
+
+
+def execute_config(overrides: dict[str, Any] | None = None) -> ExecuteConfig:
+    """The defaults with ``--set execute.FIELD=VALUE`` overrides applied (lists become tuples);
+    an unknown field is a :class:`ConfigError`."""
+    over = dict(overrides or {})
+    fields = {f.name: f for f in dataclasses.fields(ExecuteConfig)}
+    unknown = sorted(set(over) - set(fields))
+    if unknown:
+        raise ConfigError(f"execute has no setting(s) {', '.join(unknown)}")
+    for k, v in over.items():
+        if isinstance(v, list):
+            over[k] = tuple(v)
+    return dataclasses.replace(ExecuteConfig(), **over)
+
+
+def split_overrides(
+    overrides: dict[str, dict[str, Any]],
+) -> tuple[dict[str, dict[str, Any]], ExecuteConfig]:
+    """``--set`` overrides of a command that processes and executes: the offline stages' (every
+    key but "execute") and the executor's config."""
+    stages = {k: v for k, v in overrides.items() if k != "execute"}
+    return stages, execute_config(overrides.get("execute"))

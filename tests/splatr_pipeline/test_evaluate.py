@@ -173,3 +173,30 @@ def test_markdown_table_has_the_papers_columns():
         assert col in md
     assert "| 2 | 50.00 | 50.00 | 0.500 | 0.400 | 60.00 |" in md
     assert "250/500" in md
+
+
+def test_execute_settings_are_checked_and_typed():
+    import pytest
+
+    from splatr_data.errors import ConfigError
+    from splatr_pipeline.execute.config import ExecuteConfig, execute_config
+
+    cfg = execute_config({"probe_openness": [0.0, 1.0], "probes": False})
+    assert cfg.probe_openness == (0.0, 1.0) and cfg.probes is False
+    assert execute_config(None) == ExecuteConfig()
+    with pytest.raises(ConfigError, match="probe_nope"):
+        execute_config({"probe_nope": 1})
+
+
+def test_cli_refuses_an_unknown_execute_setting_in_one_line(tmp_path):
+    import contextlib
+    import io
+
+    from splatr_pipeline.cli import main
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main(["execute", str(tmp_path), "--set", "execute.probe_nope=1"])
+    assert code == 2
+    lines = [ln for ln in err.getvalue().splitlines() if ln.strip()]
+    assert len(lines) == 1 and "probe_nope" in lines[0], err.getvalue()

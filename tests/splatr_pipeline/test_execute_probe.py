@@ -87,15 +87,24 @@ def _probe(ds, eid, name: str, *, exclusive: bool, margin_m: float = 0.03) -> di
     }
 
 
+def _part_openness(world) -> dict[str, float]:
+    return {o.name: o.openness for o in world.object_states() if o.openable and not o.pickupable}
+
+
 def test_probe_sets_a_changed_drawer_back(world, episode):
     from splatr_pipeline.execute.run import execute_episode
 
     ds, eid, changed, _ = episode
+    start = {o.name: o.openness for o in ds.episode(eid).read_ground_truth("start")}
     r = execute_episode(ds, eid, world, matches=[_probe(ds, eid, changed, exclusive=True)])
     row = next(o for o in r.objects if o["name"] == changed)
     assert row["start_misplaced"] and not row["end_misplaced"], r.outcomes
     assert r.outcomes[0]["status"] == "opened"
     assert r.newly_misplaced == 0
+    # the sweep operated that drawer only: its neighbours in the dresser are untouched
+    end = _part_openness(world)
+    moved = {n for n in end if n != changed and abs(end[n] - start[n]) > 1e-3}
+    assert not moved, (moved, r.outcomes)
 
 
 def test_probe_at_an_unchanged_drawer_leaves_it_in_tolerance(world, episode):
@@ -132,3 +141,23 @@ def test_a_move_at_something_not_pickable_gives_up_early(world, episode):
     # refused at its pixels, it stopped before trying every view
     assert out["pixels_tried"] >= 1 and out["views_tried"] < cfg.max_views
     assert r.newly_misplaced == 0
+
+
+@pytest.mark.parametrize("eid, name", [("tiny__dev__13", "dresser_wood/bottom_level")])
+def test_a_sweep_stays_on_the_drawer_it_moved(world, tmp_path, eid, name):
+    """``tiny__dev__13``'s dresser has all three drawers open differently; the probe of the
+    bottom one closes it without touching the middle one above (the session-3 sweep, which
+    searched the evidence's height band at every step, set the middle drawer too)."""
+    from recorders.mujoco_world import episode_spec
+    from recorders.record import record_episode
+    from splatr_pipeline.execute.run import execute_episode
+
+    ds = Dataset.create(tmp_path / "ds")
+    record_episode(world, episode_spec(eid, BUDGET), ds)
+    start = {o.name: o.openness for o in ds.episode(eid).read_ground_truth("start")}
+    r = execute_episode(ds, eid, world, matches=[_probe(ds, eid, name, exclusive=True)])
+    row = next(o for o in r.objects if o["name"] == name)
+    assert row["start_misplaced"] and not row["end_misplaced"], r.outcomes
+    end = _part_openness(world)
+    moved = {n for n in end if n != name and abs(end[n] - start[n]) > 1e-3}
+    assert not moved, (moved, r.outcomes)

@@ -56,6 +56,15 @@ def test_presets_per_device():
     assert SplatConfig.for_options(preset="tiny").train_config().steps == 60
 
 
+def test_an_override_for_no_stage_is_refused(episode):
+    from splatr_data.errors import ConfigError
+
+    ds, ep = episode
+    with pytest.raises(ConfigError, match="exceute"):
+        run_stages(ds, ep.episode_id, ProcessOptions(overrides={"exceute": {"probes": False}}))
+    assert not (ep.dir / "stages").exists()  # refused before any stage ran
+
+
 def test_stages_end_to_end(episode):
     ds, ep = episode
     opts = ProcessOptions(
