@@ -101,7 +101,9 @@ def blocked_mask(
     stands (it is there, so it fits). Cropped to ``window`` if given (else the full grid)."""
     win = window or (slice(0, m.shape[0]), slice(0, m.shape[1]))
     obstacle = m.obstacle_in(win)
-    blocked = inflate(obstacle, config.agent_radius_m, m.resolution_m)
+    # strictly nearer than the radius: a cell exactly one radius from an obstacle cell is where
+    # the agent stands touching it (the world lets it slide along a wall there)
+    blocked = inflate(obstacle, config.agent_radius_m - 1e-6, m.resolution_m)
     c = m.world_to_cell(agent_xy) - np.array([win[0].start, win[1].start])
     k = disc(0.12, m.resolution_m)
     r = k.shape[0] // 2

@@ -181,3 +181,16 @@ def test_lattice_plan_finds_the_fewest_actions_and_keeps_clear():
     # the gap is at y in [2.2, 3.0]: up ~8 moves, across ~11, down ~8, plus a few turns
     moves = sum(a.kind == ActionKind.MOVE_AHEAD for a in plan)
     assert 20 <= moves <= 30 and len(plan) - moves <= 4
+
+
+def test_an_agent_one_radius_from_two_walls_leaves_the_corner():
+    """Standing exactly one agent radius from two walls (where the world lets it stand and slide
+    along either), every move runs along a wall at that distance: those cells must be free."""
+    m = _known_room(gap_y_m=(0.0, 3.0))  # no inner wall
+    r_cells = round(NavConfig().agent_radius_m / RES)
+    x, y = m.cell_to_world(np.array([[r_cells, r_cells]]))[0]  # row 0 / column 0 are the walls
+    goal = np.zeros(m.shape, bool)
+    gc = m.world_to_cell(np.array([2.0, 1.5]))
+    goal[gc[0] - 2 : gc[0] + 3, gc[1] - 2 : gc[1] + 3] = True
+    poses, status = _simulate(m, AgentPose(x, y, 1.5, 0.0, 30.0), goal, WorldSettings(), n=60)
+    assert status == "arrived", (status, poses[-1])
