@@ -57,8 +57,9 @@ class ExecuteConfig:
     #: openness values tried, in order (the goal state is most often closed)
     #: (after the first, monotonic: the part slides steadily and stays trackable)
     probe_openness: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
-    #: the part is tracked as the surface in its evidence's height band (± margin) within
-    #: ``probe_box_travel_m`` horizontally of the evidence
+    #: the part is searched as the surface in a height band (± margin) within
+    #: ``probe_box_travel_m`` horizontally: the band of the surface the sweep's last action
+    #: moved, before any action the evidence's
     probe_box_margin_m: float = 0.03
     probe_box_travel_m: float = 0.3
     #: every step of a sweep acts first at the pixel that moved the part last (the same part:
