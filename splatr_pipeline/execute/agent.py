@@ -559,18 +559,26 @@ class Rearranger:
             last = first
             # the part to keep acting on: the evidence, until an action shows which surface moves
             part = self._moved_surface(depth0, np.concatenate([goal_pts, cur_pts]))
-            for c in cfg.probe_openness[1:]:
-                _, ag, ac, _ = tried[last]
-                if ag >= cfg.probe_done_goal and ac <= cfg.probe_done_current:
-                    break
+
+            def sweep_to(c: float, tried: dict = tried, depth0: np.ndarray = depth0) -> bool:
+                """Set the part to ``c`` and score the view; False where the world refused."""
+                nonlocal part, pixel, last
                 before = self.obs.depth_m.copy()
                 res, pixel = self._open_in_box(part, c, fallback=pixel)
                 if not res.success:
                     out.message = res.message
-                    break
+                    return False
                 part = self._moved_surface(before, part)
                 last = c
                 tried[c] = self._setting_score(goal_pts, cur_pts, depth0)
+                return True
+
+            for c in cfg.probe_openness[1:]:
+                _, ag, ac, _ = tried[last]
+                if ag >= cfg.probe_done_goal and ac <= cfg.probe_done_current:
+                    break
+                if not sweep_to(c):
+                    break
             top = max(v[0] for v in tried.values())
             best = min(c for c in tried if tried[c][0] >= top - cfg.probe_plateau_eps)
             gain = tried[best][0] - (ag0 - ac0)
@@ -582,7 +590,15 @@ class Rearranger:
             else:
                 # back to the setting that looks most like the untouched view: fewest changed
                 # pixels, and a score like the untouched one (the grid is coarser than the
-                # challenge's tolerance, a neighbour of the untouched setting is not good enough)
+                # challenge's tolerance, a neighbour of the untouched setting is not good enough).
+                # A sweep that stopped early (a setting looked like the goal, not clearly better
+                # than the untouched state) first tries the rest: the untouched one may be there
+                if cfg.probe_restore_sweep:
+                    for c in cfg.probe_openness:
+                        if min(v[3] for v in tried.values()) <= cfg.probe_unchanged_frac:
+                            break
+                        if c not in tried and not sweep_to(c):
+                            break
                 final = min(tried, key=lambda c: tried[c][3] + abs(tried[c][0] - (ag0 - ac0)))
                 status = "restored"
             out.message = (

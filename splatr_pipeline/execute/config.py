@@ -75,6 +75,11 @@ class ExecuteConfig:
     #: which can span two drawers
     probe_track_moved: bool = True
     probe_moved_min_px: int = 20
+    #: before putting a part back to the setting most like its untouched view, try the
+    #: settings the sweep skipped (it stops at the first that looks like the goal) until one
+    #: changes at most ``probe_unchanged_frac`` of the view's pixels
+    probe_restore_sweep: bool = True
+    probe_unchanged_frac: float = 0.002
     #: a point agrees with the view when |observed depth - its depth| < abs + rel * depth
     probe_tol_m: float = 0.04
     probe_tol_rel: float = 0.01
