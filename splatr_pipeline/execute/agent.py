@@ -431,14 +431,20 @@ class Rearranger:
         return out + [p for p in near if p not in out]
 
     def _open_in_box(
-        self, ev: np.ndarray, openness: float, fallback: tuple[float, float]
+        self,
+        ev: np.ndarray,
+        openness: float,
+        fallback: tuple[float, float],
+        *,
+        stay: bool = False,
     ) -> tuple[StepResult, tuple[float, float]]:
         """Open the part to ``openness`` where it is now: a pixel whose observed surface lies in
         the height band of ``ev`` (± ``probe_box_margin_m``; the part's moved surface or the
         evidence) within ``probe_box_travel_m`` horizontally of its bounds (a drawer or door
         moves sideways, not up or down). First ``fallback`` (the pixel that worked last) where
-        ``probe_same_pixel`` and its surface is in the band, then the band's pixels nearest its
-        middle (a few; refusals change nothing), then ``fallback`` regardless."""
+        ``probe_same_pixel`` and its surface is in the band (or ``stay``: the last action there
+        moved nothing, so the part it set is still under it), then the band's pixels nearest
+        its middle (a few; refusals change nothing), then ``fallback`` regardless."""
         from splatr_pipeline.execute.geometry import backproject
 
         cfg = self.config
@@ -458,7 +464,7 @@ class Rearranger:
         if self.config.probe_same_pixel:
             # the pixel that moved the part last, while its surface is still in the band
             px = min(int(fallback[0] * w), w - 1), min(int(fallback[1] * h), h - 1)
-            if inside[px[1], px[0]]:
+            if stay or inside[px[1], px[0]]:
                 tried.append(fallback)
                 res = self._pixel_action(ActionKind.OPEN, fallback, openness=openness)
                 if res.success:
@@ -480,22 +486,24 @@ class Rearranger:
         # last: the pixel that worked before
         return self._pixel_action(ActionKind.OPEN, fallback, openness=openness), fallback
 
-    def _moved_surface(self, depth_before: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    def _moved_surface(
+        self, depth_before: np.ndarray, fallback: np.ndarray
+    ) -> tuple[np.ndarray, bool]:
         """World points of the surface that moved since ``depth_before`` (the agent stands
         still during a sweep, so only the operated part changes the view): at each pixel whose
-        depth changed by more than ``probe_tol_m``, the nearer of the two surfaces. Where fewer
-        than ``probe_moved_min_px`` pixels changed (or tracking is off), ``fallback``."""
+        depth changed by more than ``probe_tol_m``, the nearer of the two surfaces; and whether
+        anything moved. Where fewer than ``probe_moved_min_px`` pixels changed, ``fallback``
+        (also where tracking is off)."""
         from splatr_pipeline.execute.geometry import backproject
 
         cfg = self.config
-        if not cfg.probe_track_moved:
-            return fallback
         d0, d1 = depth_before, self.obs.depth_m
         changed = (d0 > 0) & (d1 > 0) & (np.abs(d1 - d0) > cfg.probe_tol_m)
-        if int(changed.sum()) < cfg.probe_moved_min_px:
-            return fallback
+        moved = int(changed.sum()) >= cfg.probe_moved_min_px
+        if not (moved and cfg.probe_track_moved):
+            return fallback, moved
         near = np.where(changed, np.minimum(d0, d1), 0.0)
-        return backproject(near, self.obs.T_world_cam, self.obs.intrinsics)[changed]
+        return backproject(near, self.obs.T_world_cam, self.obs.intrinsics)[changed], moved
 
     def _setting_score(
         self, goal_pts: np.ndarray, cur_pts: np.ndarray, depth0: np.ndarray
@@ -558,17 +566,17 @@ class Rearranger:
             tried = {first: self._setting_score(goal_pts, cur_pts, depth0)}
             last = first
             # the part to keep acting on: the evidence, until an action shows which surface moves
-            part = self._moved_surface(depth0, np.concatenate([goal_pts, cur_pts]))
+            part, moved = self._moved_surface(depth0, np.concatenate([goal_pts, cur_pts]))
 
             def sweep_to(c: float, tried: dict = tried, depth0: np.ndarray = depth0) -> bool:
                 """Set the part to ``c`` and score the view; False where the world refused."""
-                nonlocal part, pixel, last
+                nonlocal part, moved, pixel, last
                 before = self.obs.depth_m.copy()
-                res, pixel = self._open_in_box(part, c, fallback=pixel)
+                res, pixel = self._open_in_box(part, c, fallback=pixel, stay=not moved)
                 if not res.success:
                     out.message = res.message
                     return False
-                part = self._moved_surface(before, part)
+                part, moved = self._moved_surface(before, part)
                 last = c
                 tried[c] = self._setting_score(goal_pts, cur_pts, depth0)
                 return True
@@ -607,7 +615,7 @@ class Rearranger:
                 + f" -> {final:.2f}"
             )
             if final != last:
-                res, _ = self._open_in_box(part, final, fallback=pixel)
+                res, _ = self._open_in_box(part, final, fallback=pixel, stay=not moved)
                 if not res.success:
                     out.status = "open_failed"
                     return
