@@ -288,23 +288,19 @@ def foundation_configs(args, weights: Path) -> dict:
 
 
 def apply_overrides(configs: dict, sets: list[str]) -> dict:
-    """``stage.field=value`` overrides (value parsed as JSON, else kept as a string)."""
-    import dataclasses
-
+    """``stage.field=value`` overrides (value parsed as JSON, else kept as a string), the same
+    parsing and checks as ``splatr process --set``."""
+    from splatr_pipeline.cli.options import parse_set
+    from splatr_pipeline.overrides import apply_overrides as apply_to
     from splatr_pipeline.perception.config import CONFIGS
 
     out = dict(configs)
-    for item in sets:
-        key, _, raw = item.partition("=")
-        stage, _, field = key.partition(".")
-        try:
-            value = json.loads(raw)
-        except json.JSONDecodeError:
-            value = raw
-        if isinstance(value, list):
-            value = tuple(value)
-        base = out.get(stage) or CONFIGS[stage]()
-        out[stage] = dataclasses.replace(base, **{field: value})
+    for stage, over in parse_set(tuple(sets)).items():
+        if stage not in CONFIGS:
+            raise SystemExit(
+                f"--set {stage}.…: no perception stage {stage!r} ({', '.join(CONFIGS)})"
+            )
+        out[stage] = apply_to(out.get(stage) or CONFIGS[stage](), over, f"stage {stage!r}")
     return out
 
 

@@ -25,6 +25,7 @@ from splatr_data.cache import CHECKSUM_FILE, checksum_tree, tree_hash
 from splatr_data.dataset import Dataset, EpisodeStore
 from splatr_data.errors import ConfigError, NotFoundError
 from splatr_data.io import atomic_write_json, read_json
+from splatr_pipeline.overrides import apply_overrides
 
 log = logging.getLogger(__name__)
 
@@ -244,14 +245,7 @@ def build_config(spec: StageSpec, options: ProcessOptions, device: str) -> Any:
         cfg = cls.for_options(profile=options.profile, preset=options.preset, device=device)
     else:
         cfg = cls()
-    over = options.overrides.get(spec.name, {})
-    if over:
-        names = {f.name for f in dataclasses.fields(cfg)}
-        unknown = sorted(set(over) - names)
-        if unknown:
-            raise ConfigError(f"stage {spec.name!r} has no setting(s) {', '.join(unknown)}")
-        cfg = dataclasses.replace(cfg, **over)
-    return cfg
+    return apply_overrides(cfg, options.overrides.get(spec.name), f"stage {spec.name!r}")
 
 
 def recording_hash(episode: EpisodeStore, stage: str) -> str:

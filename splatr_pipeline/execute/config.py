@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from splatr_data.errors import ConfigError
+from splatr_pipeline.overrides import apply_overrides
 
 
 @dataclass(frozen=True)
@@ -105,16 +104,8 @@ class ExecuteConfig:
 
 def execute_config(overrides: dict[str, Any] | None = None) -> ExecuteConfig:
     """The defaults with ``--set execute.FIELD=VALUE`` overrides applied (lists become tuples);
-    an unknown field is a :class:`ConfigError`."""
-    over = dict(overrides or {})
-    fields = {f.name: f for f in dataclasses.fields(ExecuteConfig)}
-    unknown = sorted(set(over) - set(fields))
-    if unknown:
-        raise ConfigError(f"execute has no setting(s) {', '.join(unknown)}")
-    for k, v in over.items():
-        if isinstance(v, list):
-            over[k] = tuple(v)
-    return dataclasses.replace(ExecuteConfig(), **over)
+    an unknown field is a :class:`~splatr_data.errors.ConfigError`."""
+    return apply_overrides(ExecuteConfig(), overrides, "execute")
 
 
 def split_overrides(
